@@ -1,0 +1,62 @@
+"""The plant interface every dynamics backend implements.
+
+A plant advances the Hill-frame relative states of ``n_agents`` deputies about the chief
+(agent 0, unactuated, at the Hill origin). All arrays are per deputy, leading axis A:
+
+    state = plant.init(rel0 (A, 6), key)            Hill relative states, m and m/s
+    state = plant.step(state, thrust (A, 3), key)   one control period, Hill-frame thrust (N)
+                                                   held (zero-order hold) across the period
+    plant.observe(state)  -> (A, 6)  what the controller measures (may be noisy/delayed)
+    plant.true_state(state) -> (A, 6)  ground-truth Hill relative state (for metrics)
+    plant.elapsed(state) -> ()      simulated time, s
+
+Plants are frozen dataclasses (hashable: they are static arguments under jit) validated at
+construction. State is a pytree; batching over environments is ``jax.vmap`` outside. A plant
+never imports another plant. ``plant.n`` (rad/s) is the chief mean motion used by the CW drift
+model of the RTA filter; ``plant.dt`` is the nominal control period (s); ``plant.mass`` the
+deputy mass (kg).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import jax
+from flax import struct
+
+
+@struct.dataclass
+class PlantState:
+    """Minimal plant state: Hill relative states (A, 6) and elapsed time (s)."""
+
+    rel: jax.Array
+    t: jax.Array
+
+
+class Plant(abc.ABC):
+    """Abstract plant; see the module docstring for the contract."""
+
+    n: float
+    dt: float
+    mass: float
+
+    @abc.abstractmethod
+    def init(self, rel0: jax.Array, key: jax.Array) -> Any:
+        """Plant state from Hill relative states rel0 (A, 6)."""
+
+    @abc.abstractmethod
+    def step(self, state: Any, thrust: jax.Array, key: jax.Array) -> Any:
+        """Advance one control period under Hill-frame thrust (A, 3) N."""
+
+    def observe(self, state: Any) -> jax.Array:
+        """Controller's measurement of the Hill relative states -> (A, 6)."""
+        return self.true_state(state)
+
+    @abc.abstractmethod
+    def true_state(self, state: Any) -> jax.Array:
+        """Ground-truth Hill relative states -> (A, 6), m and m/s."""
+
+    def elapsed(self, state: Any) -> jax.Array:
+        """Simulated time since init -> (), s."""
+        return state.t
