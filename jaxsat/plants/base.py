@@ -9,6 +9,7 @@ A plant advances the Hill-frame relative states of ``n_agents`` deputies about t
     plant.observe(state)  -> (A, 6)  what the controller measures (may be noisy/delayed)
     plant.true_state(state) -> (A, 6)  ground-truth Hill relative state (for metrics)
     plant.elapsed(state) -> ()      simulated time, s
+    plant.with_true_state(state, rel (A, 6)) -> state   overwrite the deputies' states
 
 Plants are frozen dataclasses (hashable: they are static arguments under jit) validated at
 construction. State is a pytree; batching over environments is ``jax.vmap`` outside. A plant
@@ -56,6 +57,14 @@ class Plant(abc.ABC):
     @abc.abstractmethod
     def true_state(self, state: Any) -> jax.Array:
         """Ground-truth Hill relative states -> (A, 6), m and m/s."""
+
+    def with_true_state(self, state: Any, rel: jax.Array) -> Any:
+        """State with the deputies' Hill relative states replaced by rel (A, 6).
+
+        Used by hardware-in-the-loop state feedback (the measured lab state replaces the
+        simulated one). Plants that support it override this.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not support state replacement")
 
     def elapsed(self, state: Any) -> jax.Array:
         """Simulated time since init -> (), s."""

@@ -52,3 +52,6 @@ class CWPlant(Plant):
 
     def true_state(self, state) -> jax.Array:
         return state.rel
+
+    def with_true_state(self, state, rel):
+        return state.replace(rel=jnp.asarray(rel, self.dtype))
