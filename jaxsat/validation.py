@@ -23,10 +23,14 @@ def check_range(owner: str, name: str, value, lo: float, hi: float, *, closed=(T
     """Raise ValueError unless lo <= value <= hi (bounds open/closed per `closed`)."""
     ok = _is_real(value) and math.isfinite(value)
     if ok:
-        ok = (value >= lo if closed[0] else value > lo) and (value <= hi if closed[1] else value < hi)
+        ok = (value >= lo if closed[0] else value > lo) and (
+            value <= hi if closed[1] else value < hi
+        )
     if not ok:
         lb, rb = ("[" if closed[0] else "("), ("]" if closed[1] else ")")
-        raise ValueError(f"{owner}.{name} must be a finite number in {lb}{lo}, {hi}{rb}, got {value!r}")
+        raise ValueError(
+            f"{owner}.{name} must be a finite number in {lb}{lo}, {hi}{rb}, got {value!r}"
+        )
 
 
 def check_vector(owner: str, name: str, value, shape: tuple[int, ...]) -> np.ndarray:
@@ -34,7 +38,9 @@ def check_vector(owner: str, name: str, value, shape: tuple[int, ...]) -> np.nda
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{owner}.{name} must be a real array of shape {shape}, got {value!r}") from e
+        raise ValueError(
+            f"{owner}.{name} must be a real array of shape {shape}, got {value!r}"
+        ) from e
     if arr.shape != shape:
         raise ValueError(f"{owner}.{name} must have shape {shape}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):

@@ -1,0 +1,228 @@
+"""Low-level point-to-point environment of the paper (SPEC section 4) as a brax Env.
+
+Observation O = ((dr - dr_g) / 1000, dv)  (6,), float32
+Action      u in [-1, 1]^3 (clipped), thrust = u * f_c  N per axis
+Reward      alpha / (|e| + 1) + beta (|e_prev| - |e|) - nu |dv|_1 * 1{|dv| > eta sigma |e|}
+            + success_bonus * 1{success} - step_cost,   e = dr - dr_g
+Termination success |e| < success_radius; out of bounds (any |dr_k| > position_bound);
+            time >= max_time is a truncation (info['time_limit'] = 1), not a failure terminal.
+
+The success bonus and the step cost are additions to the paper's reward: without one a policy
+can hover just outside the success sphere forever (the parking trap, SPEC section 4).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+from flax import struct
+
+from jaxsat.plants.base import Plant
+from jaxsat.plants.cw import N_DEFAULT, CWPlant
+from jaxsat.validation import check_positive, check_vector
+
+__all__ = ["WaypointParams", "WaypointEnv", "EnvState"]
+
+
+@dataclasses.dataclass(frozen=True)
+class WaypointParams:
+    """Paper defaults for the training environment (SI units)."""
+
+    n: float = N_DEFAULT  # chief mean motion, rad/s (500 km circular orbit)
+    dt: float = 1.0  # policy step, s
+    mass: float = 1.0  # deputy mass, kg
+    f_c: float = 1.0  # per-axis thrust bound, N
+    alpha: float = 1e-3  # proximity reward weight
+    beta: float = 1e-2  # progress reward weight, 1/m
+    nu: float = 1e-2  # speed-penalty weight, s/m
+    sigma: float = 0.308  # speed-limit slope, 1/s
+    eta: float = 0.1  # speed-limit factor (not in the paper; calibrated, see docs/training.md)
+    success_bonus: float = 0.1  # terminal reward on success (addition to the paper's reward)
+    step_cost: float = 0.0  # per-step cost (alternative remedy for the parking trap)
+    success_radius: float = 10.0  # m (15 m in the LINCS experiments)
+    max_time: float = 500.0  # s, truncation
+    position_bound: float = 1500.0  # m, out of bounds if any |dr_k| exceeds it
+    start_scale: tuple[float, float, float] = (1.17, 2.5, 1.0)
+    sample_half_width: float = 240.0  # m: x, y ~ U([-w, w]^3), dr = start_scale * x
+    obs_position_scale: float = 1000.0  # m
+    dtype: str = "float32"
+
+    def __post_init__(self):
+        o = "WaypointParams"
+        for f in ("n", "dt", "mass", "f_c", "sigma", "success_radius", "max_time"):
+            check_positive(o, f, getattr(self, f))
+        for f in ("alpha", "beta", "nu", "eta", "success_bonus", "step_cost"):
+            check_positive(o, f, getattr(self, f), allow_zero=True)
+        check_positive(o, "sample_half_width", self.sample_half_width)
+        check_positive(o, "obs_position_scale", self.obs_position_scale)
+        scale = check_vector(o, "start_scale", self.start_scale, (3,))
+        if not (scale > 0).all():
+            raise ValueError(f"{o}.start_scale entries must be > 0, got {self.start_scale!r}")
+        check_positive(o, "position_bound", self.position_bound)
+        reach = float(scale.max()) * self.sample_half_width
+        if self.position_bound <= reach:
+            raise ValueError(
+                f"{o}.position_bound must exceed the sampled extent "
+                f"max(start_scale) * sample_half_width = {reach:g} m (the bounds would be inverted),"
+                f" got {self.position_bound!r}"
+            )
+        if self.success_radius >= 2 * reach:
+            raise ValueError(
+                f"{o}.success_radius must be < {2 * reach:g} m (the largest start-goal distance),"
+                f" got {self.success_radius!r}"
+            )
+        if self.max_time < self.dt:
+            raise ValueError(f"{o}.max_time must be >= dt = {self.dt}, got {self.max_time!r}")
+        if self.dtype not in ("float32", "float64"):
+            raise ValueError(f"{o}.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+
+    @property
+    def max_steps(self) -> int:
+        """Episode length in policy steps."""
+        return int(math.ceil(self.max_time / self.dt - 1e-9))
+
+
+@struct.dataclass
+class EnvState:
+    """Physical state (brax pipeline_state): plant state, goal and per-episode accumulators."""
+
+    plant: object  # the plant's state pytree
+    goal: jax.Array  # (3,) goal position, Hill frame, m
+    key: jax.Array  # plant noise key
+    t: jax.Array  # elapsed s
+    distance: jax.Array  # path length so far, m
+    delta_v: jax.Array  # sum |u|/m dt so far, m/s
+    peak_speed: jax.Array  # max |dv| so far, m/s
+    straight: jax.Array  # straight-line start-goal distance, m
+    success: jax.Array  # 1.0 once the goal is reached
+
+
+class WaypointEnv(Env):
+    """brax Env of SPEC section 4 over any single-agent plant (CW by default)."""
+
+    def __init__(self, params: WaypointParams | None = None, plant: Plant | None = None):
+        self.params = params = params if params is not None else WaypointParams()
+        if plant is None:
+            plant = CWPlant(n=params.n, dt=params.dt, mass=params.mass, dtype=params.dtype)
+        for f in ("dt", "mass"):
+            if not math.isclose(getattr(plant, f), getattr(params, f), rel_tol=1e-12):
+                raise ValueError(
+                    f"WaypointEnv: plant.{f} = {getattr(plant, f)} differs from params.{f} = "
+                    f"{getattr(params, f)}"
+                )
+        self.plant = plant
+        self._dtype = jnp.dtype(params.dtype)
+
+    # brax Env interface -------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return 6
+
+    @property
+    def action_size(self) -> int:
+        return 3
+
+    @property
+    def backend(self) -> str:
+        return "jaxsat"
+
+    def sample_task(self, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Start and goal positions (3,), (3,) drawn as SPEC section 4."""
+        p = self.params
+        scale = jnp.asarray(p.start_scale, self._dtype)
+        w = p.sample_half_width
+        xy = jax.random.uniform(rng, (2, 3), self._dtype, -w, w)
+        return scale * xy[0], scale * xy[1]
+
+    def reset(self, rng: jax.Array) -> State:
+        k_task, k_plant = jax.random.split(rng)
+        start, goal = self.sample_task(k_task)
+        return self.reset_to(start, goal, k_plant)
+
+    def reset_to(self, start: jax.Array, goal: jax.Array, key: jax.Array) -> State:
+        """Episode from a given start position (velocity 0) and goal, both (3,) m."""
+        dt = self._dtype
+        start = jnp.asarray(start, dt)
+        goal = jnp.asarray(goal, dt)
+        rel0 = jnp.concatenate([start, jnp.zeros(3, dt)])[None]
+        k_init, key = jax.random.split(key)
+        pstate = self.plant.init(rel0, k_init)
+        zero = jnp.zeros((), dt)
+        es = EnvState(
+            plant=pstate,
+            goal=goal,
+            key=key,
+            t=zero,
+            distance=zero,
+            delta_v=zero,
+            peak_speed=zero,
+            straight=jnp.linalg.norm(start - goal),
+            success=zero,
+        )
+        obs = self._obs(self.plant.observe(pstate)[0], goal)
+        info = {"time_limit": zero, "out_of_bounds": zero}
+        metrics = {"success": zero}
+        return State(es, obs, zero, zero, metrics, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        p, dt = self.params, self._dtype
+        es: EnvState = state.pipeline_state
+        u = jnp.clip(jnp.asarray(action, dt), -1.0, 1.0)
+        u = jnp.where(jnp.isfinite(u), u, 0.0)
+        thrust = u * p.f_c
+        key, k_step = jax.random.split(es.key)
+        prev = self.plant.true_state(es.plant)[0]
+        pstate = self.plant.step(es.plant, thrust[None], k_step)
+        rel = self.plant.true_state(pstate)[0]
+        t = es.t + p.dt
+
+        err_prev = jnp.linalg.norm(prev[:3] - es.goal)
+        err = jnp.linalg.norm(rel[:3] - es.goal)
+        speed = jnp.linalg.norm(rel[3:])
+        fast = speed > p.eta * p.sigma * err
+        success = err < p.success_radius
+        oob = jnp.any(jnp.abs(rel[:3]) > p.position_bound)
+        timeout = (t >= p.max_time - 1e-6 * p.dt) & ~success & ~oob
+        reward = (
+            p.alpha / (err + 1.0)
+            + p.beta * (err_prev - err)
+            - p.nu * jnp.sum(jnp.abs(rel[3:])) * fast
+            + p.success_bonus * success
+            - p.step_cost
+        )
+        done = success | oob | timeout
+        es = EnvState(
+            plant=pstate,
+            goal=es.goal,
+            key=key,
+            t=t,
+            distance=es.distance + jnp.linalg.norm(rel[:3] - prev[:3]),
+            delta_v=es.delta_v + jnp.linalg.norm(thrust) / p.mass * p.dt,
+            peak_speed=jnp.maximum(es.peak_speed, speed),
+            straight=es.straight,
+            success=success.astype(dt),
+        )
+        obs = self._obs(self.plant.observe(pstate)[0], es.goal)
+        info = dict(state.info)
+        info["time_limit"] = timeout.astype(dt)
+        info["out_of_bounds"] = oob.astype(dt)
+        metrics = dict(state.metrics)
+        metrics["success"] = success.astype(dt)
+        return state.replace(
+            pipeline_state=es,
+            obs=obs,
+            reward=reward.astype(dt),
+            done=done.astype(dt),
+            metrics=metrics,
+            info=info,
+        )
+
+    # helpers ---------------------------------------------------------------------------------
+    def _obs(self, rel: jax.Array, goal: jax.Array) -> jax.Array:
+        """((dr - dr_g) / obs_position_scale, dv) -> (6,)."""
+        pos = (rel[:3] - goal) / self.params.obs_position_scale
+        return jnp.concatenate([pos, rel[3:]]).astype(self._dtype)
