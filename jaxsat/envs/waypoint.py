@@ -67,8 +67,8 @@ class WaypointParams:
         if self.position_bound <= reach:
             raise ValueError(
                 f"{o}.position_bound must exceed the sampled extent "
-                f"max(start_scale) * sample_half_width = {reach:g} m (the bounds would be inverted),"
-                f" got {self.position_bound!r}"
+                f"max(start_scale) * sample_half_width = {reach:g} m (the bounds would be "
+                f"inverted), got {self.position_bound!r}"
             )
         if self.success_radius >= 2 * reach:
             raise ValueError(
@@ -132,10 +132,13 @@ class WaypointEnv(Env):
 
     def sample_task(self, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Start and goal positions (3,), (3,) drawn as SPEC section 4."""
+        return self.task_from_uniform(jax.random.uniform(rng, (6,), self._dtype))
+
+    def task_from_uniform(self, u: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Start and goal (3,), (3,) from 6 uniforms in [0, 1): dr = scale * U(-w, w)^3."""
         p = self.params
         scale = jnp.asarray(p.start_scale, self._dtype)
-        w = p.sample_half_width
-        xy = jax.random.uniform(rng, (2, 3), self._dtype, -w, w)
+        xy = (2.0 * jnp.asarray(u, self._dtype).reshape(2, 3) - 1.0) * p.sample_half_width
         return scale * xy[0], scale * xy[1]
 
     def reset(self, rng: jax.Array) -> State:
@@ -149,7 +152,9 @@ class WaypointEnv(Env):
         start = jnp.asarray(start, dt)
         goal = jnp.asarray(goal, dt)
         rel0 = jnp.concatenate([start, jnp.zeros(3, dt)])[None]
-        k_init, key = jax.random.split(key)
+        k_init = key
+        if self.plant.stochastic:
+            k_init, key = jax.random.split(key)
         pstate = self.plant.init(rel0, k_init)
         zero = jnp.zeros((), dt)
         es = EnvState(
@@ -174,7 +179,9 @@ class WaypointEnv(Env):
         u = jnp.clip(jnp.asarray(action, dt), -1.0, 1.0)
         u = jnp.where(jnp.isfinite(u), u, 0.0)
         thrust = u * p.f_c
-        key, k_step = jax.random.split(es.key)
+        key = k_step = es.key
+        if self.plant.stochastic:
+            key, k_step = jax.random.split(es.key)
         prev = self.plant.true_state(es.plant)[0]
         pstate = self.plant.step(es.plant, thrust[None], k_step)
         rel = self.plant.true_state(pstate)[0]

@@ -11,6 +11,8 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
+from jaxsat.envs.sampling import hash_uniform
+
 __all__ = ["FreshAutoResetWrapper", "TimeLimitEpisodeWrapper", "wrap_for_training"]
 
 
@@ -21,6 +23,18 @@ class TimeLimitEpisodeWrapper(EpisodeWrapper):
     is not done; an env that ends an episode at its own time limit would then look terminal.
     """
 
+    def reset(self, rng: jax.Array) -> State:
+        # brax creates its counters with the default float dtype (float64 under x64); keep
+        # them in the env's dtype so scan carries stay type-stable.
+        state = super().reset(rng)
+        dt = state.reward.dtype
+        for k in ("steps", "truncation", "episode_done"):
+            state.info[k] = state.info[k].astype(dt)
+        state.info["episode_metrics"] = jax.tree.map(
+            lambda x: x.astype(dt), state.info["episode_metrics"]
+        )
+        return state
+
     def step(self, state: State, action: jax.Array) -> State:
         state = super().step(state, action)
         own = state.info.get("time_limit")
@@ -30,11 +44,18 @@ class TimeLimitEpisodeWrapper(EpisodeWrapper):
 
 
 class FreshAutoResetWrapper(Wrapper):
-    """Auto-reset to a freshly sampled episode (new start and goal) whenever one ends."""
+    """Auto-reset to a freshly sampled episode (new start and goal) whenever one ends.
+
+    Each env carries a uint32 seed and an episode counter; episode k's start and goal come from
+    ``hash_uniform(seed, k)`` through the env's ``task_from_uniform`` (same distribution as
+    ``reset``), and its plant key from ``fold_in`` when the plant is stochastic.
+    """
 
     def reset(self, rng: jax.Array) -> State:
         state = self.env.reset(rng)
-        state.info["reset_key"] = jax.vmap(lambda k: jax.random.fold_in(k, 0x5EED))(rng)
+        bits = jax.vmap(lambda k: jax.random.bits(jax.random.fold_in(k, 0x5EED), (), jnp.uint32))
+        state.info["episode_seed"] = bits(rng)
+        state.info["episode_count"] = jnp.zeros(rng.shape[:-1], jnp.uint32)
         return state
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -43,9 +64,10 @@ class FreshAutoResetWrapper(Wrapper):
             state.info.update(steps=steps)
         state = state.replace(done=jnp.zeros_like(state.done))
         state = self.env.step(state, action)
-        keys = jax.vmap(jax.random.split)(state.info["reset_key"])
-        fresh = self.env.reset(keys[:, 1])
         done = state.done
+        count = state.info["episode_count"] + (done > 0).astype(jnp.uint32)
+        seed = state.info["episode_seed"]
+        fresh = jax.vmap(self._fresh_episode)(seed, count)
 
         def where_done(x, y):
             d = jnp.reshape(done, done.shape + (1,) * (x.ndim - done.ndim))
@@ -53,8 +75,16 @@ class FreshAutoResetWrapper(Wrapper):
 
         pipeline_state = jax.tree.map(where_done, fresh.pipeline_state, state.pipeline_state)
         obs = where_done(fresh.obs, state.obs)
-        state.info["reset_key"] = keys[:, 0]
+        state.info["episode_count"] = count
         return state.replace(pipeline_state=pipeline_state, obs=obs)
+
+    def _fresh_episode(self, seed, count) -> State:
+        base = self.env.unwrapped
+        start, goal = base.task_from_uniform(hash_uniform(seed, count, 6))
+        key = jax.random.PRNGKey(0)
+        if base.plant.stochastic:
+            key = jax.random.fold_in(jax.random.PRNGKey(seed), count)
+        return base.reset_to(start, goal, key)
 
 
 def wrap_for_training(

@@ -15,7 +15,7 @@ Plants are frozen dataclasses (hashable: they are static arguments under jit) va
 construction. State is a pytree; batching over environments is ``jax.vmap`` outside. A plant
 never imports another plant. ``plant.n`` (rad/s) is the chief mean motion used by the CW drift
 model of the RTA filter; ``plant.dt`` is the nominal control period (s); ``plant.mass`` the
-deputy mass (kg).
+deputy mass (kg); ``plant.stochastic`` says whether step/init use their key.
 """
 
 from __future__ import annotations
@@ -41,6 +41,9 @@ class Plant(abc.ABC):
     n: float
     dt: float
     mass: float
+    #: True when step/init draw random numbers from their key (noise, jitter); deterministic
+    #: plants skip key splitting in the hot loop.
+    stochastic = False
 
     @abc.abstractmethod
     def init(self, rel0: jax.Array, key: jax.Array) -> Any:
