@@ -9,9 +9,19 @@ no float64).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 
 import jax
+
+# brax imports mujoco.mjx, whose optional GPU backend prints "Failed to import warp" to stdout
+# when the `warp` package is absent (always, on CPU). Import it once quietly.
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        import mujoco.mjx.warp  # noqa: F401
+    except Exception:  # pragma: no cover - mujoco missing or broken: brax will say so
+        pass
 
 if os.environ.get("JAXSAT_X64", "1") != "0":
     jax.config.update("jax_enable_x64", True)

@@ -1,0 +1,1 @@
+"""Reporting: tables beside the paper's numbers, and matplotlib figures."""

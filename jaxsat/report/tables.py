@@ -1,0 +1,91 @@
+"""The paper's experiment tables (SPEC section 6) and ours beside them."""
+
+from __future__ import annotations
+
+import math
+
+__all__ = ["PAPER", "TABLE_METRICS", "format_experiment_table", "percent_diff"]
+
+#: Paper (Lei et al. 2025), tables of Exp 1-3: targets, time s, distance m, delta-v m/s.
+PAPER = {
+    "exp1": {
+        "baseline": {
+            "targets_reached": 4,
+            "time_s": 706.64,
+            "distance_m": 2604.68,
+            "delta_v": 82.59,
+        },
+        "sim": {"targets_reached": 4, "time_s": 709.0, "distance_m": 2639.55, "delta_v": 81.83},
+        "cps": {"targets_reached": 4, "time_s": 1109.65, "distance_m": 4994.38, "delta_v": 475.35},
+    },
+    "exp2": {
+        "sim": {"targets_reached": 8, "time_s": 745.0, "distance_m": 5359.42, "delta_v": 167.89},
+        "cps": {"targets_reached": 8, "time_s": 1431.83, "distance_m": 8946.41, "delta_v": 874.61},
+    },
+    "exp3": {
+        "sim": {"targets_reached": 8, "time_s": 1296.0, "distance_m": 5167.28, "delta_v": 240.16},
+        "cps": {
+            "targets_reached": 8,
+            "time_s": 3418.32,
+            "distance_m": 18822.40,
+            "delta_v": 2025.92,
+        },
+    },
+}
+
+TABLE_METRICS = (
+    ("targets_reached", "targets", "{:.2f}"),
+    ("time_s", "time s", "{:.1f}"),
+    ("distance_m", "distance m", "{:.1f}"),
+    ("delta_v", "delta-v m/s", "{:.2f}"),
+    ("min_separation_m", "min agent-agent m", "{:.1f}"),
+    ("min_chief_distance_m", "min agent-chief m", "{:.1f}"),
+    ("max_speed", "max speed m/s", "{:.2f}"),
+    ("rta_active_fraction", "RTA active frac", "{:.3f}"),
+)
+
+COLUMN_NAMES = {
+    "baseline": "Training baseline",
+    "cw": "CW (training dyn.)",
+    "sim": "LINCS SIM (J2+async)",
+    "cps": "LINCS CPS (emulated)",
+}
+
+
+def percent_diff(ours, paper):
+    """100 (ours - paper) / paper, or None."""
+    if ours is None or paper in (None, 0):
+        return None
+    return 100.0 * (ours - paper) / paper
+
+
+def _fmt(v, fmt):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return fmt.format(v)
+
+
+def format_experiment_table(exp: str, results: dict[str, dict]) -> str:
+    """Text table for one experiment: per plant ours (mean +- SD), paper, diff %."""
+    cols = [c for c in ("baseline", "cw", "sim", "cps") if c in results]
+    paper = PAPER.get(exp, {})
+    lines = [f"== {exp.upper()} =="]
+    header = f"{'metric':<20}" + "".join(f" | {COLUMN_NAMES[c]:>34}" for c in cols)
+    lines += [header, "-" * len(header)]
+    sub = f"{'':<20}" + "".join(f" | {'ours (sd)':>16} {'paper':>9} {'diff%':>7}" for _ in cols)
+    lines.append(sub)
+    for name, label, fmt in TABLE_METRICS:
+        if not any(name in results[c] for c in cols):
+            continue
+        row = f"{label:<20}"
+        for c in cols:
+            m = results[c].get(name)
+            sd = results[c].get(f"{name}_sd")
+            p = paper.get(c, {}).get(name)
+            ours = _fmt(m, fmt) + ("" if sd in (None, 0.0) else f" ({_fmt(sd, fmt)})")
+            d = percent_diff(m, p)
+            row += f" | {ours:>16} {_fmt(p, fmt):>9} {_fmt(d, '{:+.1f}'):>7}"
+        lines.append(row)
+    runs = ", ".join(f"{c}: {results[c].get('runs', '-')}" for c in cols)
+    lines.append(f"(runs per column: {runs})")
+    return "\n".join(lines)

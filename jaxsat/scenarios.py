@@ -1,0 +1,210 @@
+"""Experiments as data: agents, starts, waypoint lists (the HL planner's output), RTA, plant.
+
+A scenario is a frozen dataclass; build one in code, or load a JSON/TOML/YAML file:
+
+    {"name": "my-standoff", "plant": "sim", "rta": true, "acceptance_radius": 15,
+     "waypoint_timeout": 500,
+     "agents": [{"start": [-200, 0, 0], "waypoints": [[300, 0, 0], [-300, 0, 0]]},
+                {"start": [0, -200, 0], "waypoints": [[0, 300, 0]], "emulated": true}]}
+
+Plants: "cw" (training dynamics, synchronous), "sim" (two-body + J2, asynchronous timing),
+"cps" (emulated quadrotor-in-the-loop lab; agents marked ``emulated`` fly in the lab).
+Positions are Hill-frame metres relative to the chief (agent 0, at the origin, unactuated).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from jaxsat.validation import check_positive, check_vector
+
+__all__ = ["AgentSpec", "Scenario", "PLANTS", "EXPERIMENTS", "experiment", "load_scenario"]
+
+PLANTS = ("cw", "sim", "cps")
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    """One deputy: start position (3,) m (at rest) and its waypoint list ((3,), ...) m."""
+
+    start: tuple[float, float, float]
+    waypoints: tuple[tuple[float, float, float], ...]
+    emulated: bool = True  # flown in the emulated lab when the plant is "cps"
+
+    def __post_init__(self):
+        start = check_vector("AgentSpec", "start", self.start, (3,))
+        object.__setattr__(self, "start", tuple(float(v) for v in start))
+        if len(self.waypoints) == 0:
+            raise ValueError("AgentSpec.waypoints must hold at least one waypoint, got none")
+        wps = []
+        for i, w in enumerate(self.waypoints):
+            wps.append(
+                tuple(float(v) for v in check_vector("AgentSpec", f"waypoints[{i}]", w, (3,)))
+            )
+        object.__setattr__(self, "waypoints", tuple(wps))
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A multi-agent waypoint-following experiment (SPEC section 6)."""
+
+    name: str
+    agents: tuple[AgentSpec, ...]
+    plant: str = "cw"
+    rta: bool = False
+    acceptance_radius: float = 15.0  # m
+    waypoint_timeout: float = 500.0  # s per waypoint task
+    position_bound: float = 1500.0  # m: every start and waypoint within this box
+    keep_out_radius: float = 50.0  # m: starts must be this far from each other and the chief
+
+    def __post_init__(self):
+        o = f"Scenario {self.name!r}"
+        if self.plant not in PLANTS:
+            raise ValueError(f"{o}: plant must be one of {PLANTS}, got {self.plant!r}")
+        if not isinstance(self.rta, bool):
+            raise ValueError(f"{o}: rta must be true or false, got {self.rta!r}")
+        check_positive(o, "acceptance_radius", self.acceptance_radius)
+        check_positive(o, "waypoint_timeout", self.waypoint_timeout)
+        check_positive(o, "position_bound", self.position_bound)
+        check_positive(o, "keep_out_radius", self.keep_out_radius, allow_zero=True)
+        agents = tuple(a if isinstance(a, AgentSpec) else AgentSpec(**a) for a in self.agents)
+        object.__setattr__(self, "agents", agents)
+        if not agents:
+            raise ValueError(f"{o}: agents must hold at least one deputy")
+        b = self.position_bound
+        for i, a in enumerate(agents, start=1):
+            for j, w in enumerate((a.start,) + a.waypoints):
+                if max(abs(v) for v in w) > b:
+                    what = "start" if j == 0 else f"waypoint {j}"
+                    raise ValueError(
+                        f"{o}: agent {i} {what} {list(w)} is out of bounds "
+                        f"(|x|, |y|, |z| <= {b:g} m)"
+                    )
+        pts = [np.zeros(3)] + [np.asarray(a.start) for a in agents]
+        for i in range(len(pts)):
+            for j in range(i + 1, len(pts)):
+                d = float(np.linalg.norm(pts[i] - pts[j]))
+                if d < self.keep_out_radius:
+                    who = "the chief" if i == 0 else f"agent {i}"
+                    raise ValueError(
+                        f"{o}: agent {j} starts {d:.1f} m from {who}, inside the keep-out radius "
+                        f"r_c = {self.keep_out_radius:g} m"
+                    )
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.agents)
+
+    @property
+    def max_waypoints(self) -> int:
+        return max(len(a.waypoints) for a in self.agents)
+
+    @property
+    def total_targets(self) -> int:
+        return sum(len(a.waypoints) for a in self.agents)
+
+    @property
+    def horizon_s(self) -> float:
+        """Longest possible run: every waypoint task of the longest list timing out."""
+        return self.max_waypoints * self.waypoint_timeout
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Padded arrays: start (A,3), waypoints (A,W,3), n_waypoints (A,), emulated (A,)."""
+        A, W = self.n_agents, self.max_waypoints
+        wps = np.zeros((A, W, 3))
+        for i, a in enumerate(self.agents):
+            wps[i, : len(a.waypoints)] = a.waypoints
+            wps[i, len(a.waypoints) :] = a.waypoints[-1]
+        return {
+            "start": np.array([a.start for a in self.agents], dtype=np.float64),
+            "waypoints": wps,
+            "n_waypoints": np.array([len(a.waypoints) for a in self.agents], dtype=np.int32),
+            "emulated": np.array([a.emulated for a in self.agents], dtype=bool),
+        }
+
+    def replace(self, **kw) -> Scenario:
+        return dataclasses.replace(self, **kw)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Scenario:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(
+                f"Scenario: unknown field(s) {sorted(unknown)}; known: {sorted(known)}"
+            )
+        if "agents" not in d or "name" not in d:
+            raise ValueError("Scenario: 'name' and 'agents' are required")
+        agents = []
+        for i, a in enumerate(d["agents"], start=1):
+            if not isinstance(a, dict):
+                raise ValueError(f"Scenario: agent {i} must be a mapping, got {a!r}")
+            bad = set(a) - {"start", "waypoints", "emulated"}
+            if bad:
+                raise ValueError(f"Scenario: agent {i} has unknown field(s) {sorted(bad)}")
+            agents.append(
+                AgentSpec(
+                    tuple(a["start"]),
+                    tuple(map(tuple, a["waypoints"])),
+                    bool(a.get("emulated", True)),
+                )
+            )
+        return cls(**{**d, "agents": tuple(agents)})
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Scenario from a .json, .toml or .yaml/.yml file."""
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix == ".json":
+        d = json.loads(text)
+    elif path.suffix == ".toml":
+        import tomllib
+
+        d = tomllib.loads(text)
+    elif path.suffix in (".yaml", ".yml"):
+        import yaml
+
+        d = yaml.safe_load(text)
+    else:
+        raise ValueError(f"scenario file {path}: expected .json, .toml, .yaml or .yml")
+    return Scenario.from_dict(d)
+
+
+# --- the paper's three experiments (SPEC section 6) -------------------------------------------
+_X_LEGS = ((300.0, 0.0, 0.0), (-300.0, 0.0, 0.0), (300.0, 0.0, 0.0), (-300.0, 0.0, 0.0))
+_Y_LEGS = ((0.0, 300.0, 0.0), (0.0, -300.0, 0.0), (0.0, 300.0, 0.0), (0.0, -300.0, 0.0))
+AGENT_1 = AgentSpec((-200.0, 0.0, 0.0), _X_LEGS, emulated=True)
+# In the paper's Exp 2/3 only agent 1 flew a quadrotor; agent 2 was simulated.
+AGENT_2 = AgentSpec((0.0, -200.0, 0.0), _Y_LEGS, emulated=False)
+
+EXPERIMENTS = {
+    "exp1": Scenario("exp1", (AGENT_1,), rta=False),
+    "exp2": Scenario("exp2", (AGENT_1, AGENT_2), rta=False),
+    "exp3": Scenario("exp3", (AGENT_1, AGENT_2), rta=True),
+}
+
+#: Straight-line length of Exp 1's legs: 500 + 3 x 600 = 2300 m (the training-baseline scale).
+EXP1_STRAIGHT_M = 500.0 + 3 * 600.0
+assert math.isclose(
+    EXP1_STRAIGHT_M,
+    sum(
+        np.linalg.norm(np.subtract(b, a))
+        for a, b in zip((AGENT_1.start,) + AGENT_1.waypoints[:-1], AGENT_1.waypoints, strict=True)
+    ),
+)
+
+
+def experiment(name: str, plant: str = "cw") -> Scenario:
+    """One of the paper's experiments ('exp1', 'exp2', 'exp3') on a plant ('cw', 'sim', 'cps')."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
+    return EXPERIMENTS[name].replace(plant=plant)
