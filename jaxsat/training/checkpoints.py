@@ -1,0 +1,290 @@
+"""PPO checkpoints (brax/orbax format), policy export and ``load_policy``.
+
+Checkpoint: ``<dir>/<step:012d>/`` written by ``brax.training.agents.ppo.checkpoint.save``
+(orbax PyTree of (normalizer, policy params, value params) + brax's network config), plus
+``jaxsat_network.json`` (the network description used here) and a ``COMPLETE`` marker
+written last, so a checkpoint cut short by a kill is never picked up.
+
+brax's own ``ppo.checkpoint.load_policy`` fails with ``KeyError: None`` for the default
+kernel initializer (its config stores ``mean_kernel_init_fn=None``); this module rebuilds
+the network from ``jaxsat_network.json`` and uses ``checkpoint.load`` + ``make_inference_fn``.
+
+Export (``policies/ll_ppo/``): ``params.npz`` (float32 observation normalizer mean/std and
+policy-network weights) + ``policy.json`` (network config, training config, seed, wall
+time, final metrics, command). ``load_policy(path=None)`` loads the shipped policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "CheckpointError",
+    "SHIPPED_POLICY_DIR",
+    "network_factory",
+    "save_checkpoint",
+    "list_checkpoints",
+    "latest_checkpoint",
+    "load_checkpoint",
+    "policy_from_params",
+    "export_policy",
+    "load_policy",
+    "env_params_to_json",
+    "env_params_from_json",
+]
+
+SHIPPED_POLICY_DIR = Path(__file__).resolve().parents[2] / "policies" / "ll_ppo"
+NETWORK_FILE = "jaxsat_network.json"
+COMPLETE_FILE = "COMPLETE"
+EXPORT_PARAMS = "params.npz"
+EXPORT_META = "policy.json"
+EXPORT_FORMAT = "jaxsat-policy/1"
+_STEP_DIR = re.compile(r"^\d{12}$")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or exported policy is missing, incomplete or unreadable."""
+
+
+# --- configuration helpers -----------------------------------------------------------------
+
+
+def env_params_to_json(params) -> dict:
+    """WaypointParams -> JSON-able dict."""
+    d = dataclasses.asdict(params)
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def env_params_from_json(d: dict) -> dict:
+    """JSON dict -> WaypointParams keyword arguments."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def network_factory(network_config: dict):
+    """brax PPO network factory for a jaxsat network description."""
+    from brax.training import networks as brax_networks
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    return functools.partial(
+        ppo_networks.make_ppo_networks,
+        policy_hidden_layer_sizes=tuple(network_config["policy_hidden"]),
+        value_hidden_layer_sizes=tuple(network_config["value_hidden"]),
+        activation=brax_networks.ACTIVATION[network_config["activation"]],
+        distribution_type=network_config["distribution_type"],
+    )
+
+
+def _make_networks(network_config: dict):
+    from brax.training.acme import running_statistics
+
+    normalize = lambda x, y: x  # noqa: E731
+    if network_config["normalize_observations"]:
+        normalize = running_statistics.normalize
+    return network_factory(network_config)(
+        network_config["observation_size"],
+        network_config["action_size"],
+        preprocess_observations_fn=normalize,
+    )
+
+
+# --- checkpoints ---------------------------------------------------------------------------
+
+
+def save_checkpoint(ckpt_dir, step: int, params, brax_config, network_config: dict) -> Path:
+    """Write one checkpoint <ckpt_dir>/<step:012d>/ (brax/orbax + jaxsat network config)."""
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+
+    path = Path(ckpt_dir) / f"{int(step):012d}"
+    if path.exists():  # a leftover from an interrupted segment at the same step
+        shutil.rmtree(path)
+    ppo_checkpoint.save(Path(ckpt_dir).resolve(), int(step), params, brax_config)
+    (path / NETWORK_FILE).write_text(json.dumps(network_config, indent=2))
+    (path / COMPLETE_FILE).write_text(f"{int(step)}\n")
+    return path
+
+
+def list_checkpoints(ckpt_dir) -> list[tuple[int, Path]]:
+    """Complete checkpoints (step, path) in a checkpoints directory, by step."""
+    ckpt_dir = Path(ckpt_dir)
+    if not ckpt_dir.is_dir():
+        return []
+    out = []
+    for p in ckpt_dir.iterdir():
+        if p.is_dir() and _STEP_DIR.match(p.name) and (p / COMPLETE_FILE).is_file():
+            out.append((int(p.name), p))
+    return sorted(out)
+
+
+def latest_checkpoint(ckpt_dir) -> tuple[int, Path] | None:
+    """The complete checkpoint with the largest step, or None."""
+    cks = list_checkpoints(ckpt_dir)
+    return cks[-1] if cks else None
+
+
+def _resolve_checkpoint(path) -> Path:
+    """A step directory from a step dir, a checkpoints dir or a run dir."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint not found: {path} does not exist")
+    if _STEP_DIR.match(path.name):
+        if not (path / COMPLETE_FILE).is_file():
+            raise CheckpointError(
+                f"checkpoint {path} is incomplete (no {COMPLETE_FILE} marker: the writer was "
+                "interrupted)"
+            )
+        return path
+    for d in (path, path / "checkpoints"):
+        latest = latest_checkpoint(d)
+        if latest is not None:
+            return latest[1]
+    raise CheckpointError(f"no complete checkpoint under {path}")
+
+
+def load_checkpoint(path) -> tuple:
+    """(normalizer state, policy params, value params) from a checkpoint (numpy leaves)."""
+    from brax.training.agents.ppo import checkpoint as ppo_checkpoint
+
+    step_dir = _resolve_checkpoint(path)
+    try:
+        params = ppo_checkpoint.load(step_dir.resolve())
+    except Exception as e:  # orbax raises many types for damaged files
+        raise CheckpointError(
+            f"checkpoint {step_dir} is corrupt or not a brax PPO checkpoint: "
+            f"{type(e).__name__}: {e}"
+        ) from e
+    if not isinstance(params, (list, tuple)) or len(params) != 3:
+        raise CheckpointError(f"checkpoint {step_dir} does not hold (normalizer, policy, value)")
+    return tuple(params)
+
+
+def checkpoint_network_config(path) -> dict:
+    """The jaxsat network description saved with a checkpoint."""
+    step_dir = _resolve_checkpoint(path)
+    f = step_dir / NETWORK_FILE
+    try:
+        return json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"checkpoint {step_dir}: {NETWORK_FILE} unreadable ({e})") from e
+
+
+# --- policies ------------------------------------------------------------------------------
+
+
+def _policy_arrays(params) -> dict[str, np.ndarray]:
+    """Flatten (normalizer, policy params, ...) into float32 arrays keyed by path."""
+    from flax import traverse_util
+
+    norm, policy = params[0], params[1]
+    out = {
+        "normalizer/mean": np.asarray(norm.mean, np.float32),
+        "normalizer/std": np.asarray(norm.std, np.float32),
+    }
+    flat = traverse_util.flatten_dict(policy, sep="/")
+    for k, v in flat.items():
+        out[f"policy/{k}"] = np.asarray(v, np.float32)
+    return out
+
+
+def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict):
+    import jax
+    import jax.numpy as jnp
+    from brax.training.acme import running_statistics
+    from brax.training.agents.ppo import networks as ppo_networks
+    from flax import traverse_util
+
+    nets = _make_networks(network_config)
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    policy_flat = {
+        k[len("policy/") :]: f32(v) for k, v in arrays.items() if k.startswith("policy/")
+    }
+    policy_params = traverse_util.unflatten_dict(policy_flat, sep="/")
+    norm = running_statistics.NestedMeanStd(
+        mean=f32(arrays["normalizer/mean"]), std=f32(arrays["normalizer/std"])
+    )
+    inference = ppo_networks.make_inference_fn(nets)((norm, policy_params), deterministic=True)
+    n_obs, n_act = network_config["observation_size"], network_config["action_size"]
+
+    def policy(obs: jax.Array) -> jax.Array:
+        """Deterministic action (..., 3) in [-1, 1] for observations (..., 6), float32."""
+        obs = jnp.asarray(obs)
+        if obs.shape[-1:] != (n_obs,):
+            raise ValueError(f"policy: obs must have shape (..., {n_obs}), got {obs.shape}")
+        lead = obs.shape[:-1]
+        flat = obs.reshape((-1, n_obs)).astype(jnp.float32)
+        act, _ = inference(flat, None)
+        return act.astype(jnp.float32).reshape(lead + (n_act,))
+
+    policy.network_config = network_config
+    return policy
+
+
+def policy_from_params(params, network_config: dict):
+    """Deterministic batched policy from training params (as returned by brax / checkpoints)."""
+    return _policy_from_arrays(_policy_arrays(params), network_config)
+
+
+def policy_from_checkpoint(path):
+    """Deterministic batched policy from a checkpoint (step, checkpoints or run directory)."""
+    return policy_from_params(load_checkpoint(path), checkpoint_network_config(path))
+
+
+def export_policy(out_dir, params, network_config: dict, meta: dict) -> Path:
+    """Write params.npz + policy.json to out_dir (an empty dir or a previous export)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and any(out_dir.iterdir()) and not (out_dir / EXPORT_META).is_file():
+        raise CheckpointError(
+            f"export directory {out_dir} holds files that are not an exported policy; "
+            "refusing to overwrite"
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    arrays = _policy_arrays(params)
+    tmp = out_dir / (EXPORT_PARAMS + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    tmp.replace(out_dir / EXPORT_PARAMS)
+    doc = {"format": EXPORT_FORMAT, "network": network_config, **meta}
+    (out_dir / EXPORT_META).write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    return out_dir
+
+
+def read_export_meta(path=None) -> dict:
+    """policy.json of an exported policy (default: the shipped one)."""
+    path = Path(path) if path is not None else SHIPPED_POLICY_DIR
+    f = path / EXPORT_META
+    if not f.is_file():
+        raise CheckpointError(f"no exported policy at {path} (missing {EXPORT_META})")
+    try:
+        return json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{f} is unreadable ({e})") from e
+
+
+def load_policy(path=None):
+    """Deterministic jit-able policy obs (..., 6) -> action (..., 3) in [-1, 1], float32.
+
+    path: an exported policy directory (default: the shipped ``policies/ll_ppo``), or a
+    training run / checkpoints / step directory (its latest complete checkpoint).
+    """
+    path = Path(path) if path is not None else SHIPPED_POLICY_DIR
+    if not path.exists():
+        raise CheckpointError(f"policy not found: {path} does not exist")
+    if not (path / EXPORT_META).is_file():
+        return policy_from_checkpoint(path)
+    meta = read_export_meta(path)
+    if meta.get("format") != EXPORT_FORMAT:
+        raise CheckpointError(f"{path}: unknown policy format {meta.get('format')!r}")
+    try:
+        with np.load(path / EXPORT_PARAMS) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:
+        raise CheckpointError(f"{path / EXPORT_PARAMS} is missing or corrupt: {e}") from e
+    try:
+        return _policy_from_arrays(arrays, meta["network"])
+    except KeyError as e:
+        raise CheckpointError(f"{path}: exported policy lacks {e}") from e

@@ -1,0 +1,254 @@
+#!/usr/bin/env python
+"""Train the low-level waypoint policy (SPEC section 4) with Brax PPO.
+
+Examples:
+  python train.py                                  # paper preset, the shipped recipe
+  python train.py --preset smoke --out runs/smoke  # seconds, pipeline check
+  python train.py --resume runs/paper-s0-...       # continue an interrupted run
+  python train.py --seed 0 --export policies/ll_ppo   # (re)make the shipped policy
+
+Training runs in float32 on every host CPU core as a separate XLA device (set here before
+jax is imported). A run directory gets run.json, metrics.jsonl (one line per eval) and an
+orbax checkpoint per eval; the final policy is exported to --export (default <run>/policy).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+# Must precede any jax import (jaxsat imports jax).
+os.environ["JAXSAT_X64"] = "0"
+
+
+def _host_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+_DEVFLAG = "--xla_force_host_platform_device_count"
+if _DEVFLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
+    ).strip()
+
+
+def _device_count() -> int:
+    """Host devices XLA will create (from XLA_FLAGS, known before jax is imported)."""
+    for tok in os.environ.get("XLA_FLAGS", "").split():
+        if tok.startswith(_DEVFLAG + "="):
+            return int(tok.split("=", 1)[1])
+    return 1
+
+
+# Persistent XLA compilation cache: a second run of the same configuration skips most of
+# the compile. JAX_COMPILATION_CACHE_DIR overrides the location; set it to "" to disable.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxsat", "xla")
+)
+if not os.environ["JAX_COMPILATION_CACHE_DIR"]:
+    del os.environ["JAX_COMPILATION_CACHE_DIR"]
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import shlex  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from jaxsat.training.ppo import PRESETS, RunError, get_preset, validate_run_dir  # noqa: E402
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="train.py",
+        description="Train the low-level waypoint policy with Brax PPO (SPEC section 4).",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1],
+    )
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="paper",
+        help="hyperparameter preset (default: paper, the shipped recipe)",
+    )
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="environment steps to train (default: the preset's)",
+    )
+    p.add_argument(
+        "--num-envs",
+        type=int,
+        default=None,
+        help="parallel training envs; must divide by the device count",
+    )
+    p.add_argument(
+        "--num-evals",
+        type=int,
+        default=None,
+        help="evals (= checkpoints) including the one at step 0",
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="run directory; must be new or empty (default runs/<preset>-s<seed>-<time>)",
+    )
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the run in DIR from its latest checkpoint",
+    )
+    p.add_argument(
+        "--export",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="export the final policy here (default <run>/policy)",
+    )
+    p.add_argument(
+        "--final-episodes",
+        type=int,
+        default=None,
+        help="fresh random episodes to evaluate the final policy on "
+        "(default 2000; smoke 64; 0 skips)",
+    )
+    g = p.add_argument_group("environment (WaypointParams) overrides")
+    g.add_argument("--eta", type=float, default=None, help="speed-limit factor")
+    g.add_argument("--success-bonus", type=float, default=None, help="terminal success reward")
+    g.add_argument("--step-cost", type=float, default=None, help="per-step cost")
+    return p
+
+
+def _fail(parser: argparse.ArgumentParser, msg: str) -> None:
+    parser.error(msg)  # prints usage + message to stderr, exits 2
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    devices = _device_count()
+
+    # --- validation: plain Python, before anything is compiled ------------------------------
+    if args.timesteps is not None and args.timesteps <= 0:
+        _fail(parser, f"--timesteps must be a positive integer, got {args.timesteps}")
+    if args.num_envs is not None and args.num_envs <= 0:
+        _fail(parser, f"--num-envs must be a positive integer, got {args.num_envs}")
+    if args.final_episodes is not None and args.final_episodes < 0:
+        _fail(parser, f"--final-episodes must be >= 0, got {args.final_episodes}")
+    if args.resume is not None and args.out is not None and args.out != args.resume:
+        _fail(parser, "--out and --resume name different directories; give one")
+    try:
+        cfg = get_preset(
+            args.preset,
+            num_timesteps=args.timesteps,
+            num_envs=args.num_envs,
+            num_evals=args.num_evals,
+        )
+    except ValueError as e:
+        _fail(parser, str(e))
+    if args.resume is None and cfg.num_envs % devices:
+        _fail(parser, f"--num-envs {cfg.num_envs} is not divisible by the {devices} devices")
+    run_dir = args.resume or args.out
+    if run_dir is None:
+        run_dir = Path("runs") / f"{args.preset}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        info = validate_run_dir(run_dir, resume=args.resume is not None)
+    except RunError as e:
+        _fail(parser, str(e))
+    if info is not None:
+        saved = info["ppo"]
+        if saved["num_envs"] % devices:
+            _fail(
+                parser,
+                f"run {run_dir} used num_envs {saved['num_envs']}, "
+                f"not divisible by the {devices} devices here",
+            )
+        if args.timesteps is None:
+            cfg = cfg.__class__.from_json(saved)
+    export_dir = args.export if args.export is not None else run_dir / "policy"
+    if (
+        export_dir.exists()
+        and any(export_dir.iterdir())
+        and not (export_dir / "policy.json").is_file()
+    ):
+        _fail(parser, f"--export {export_dir} holds files that are not an exported policy")
+    env_over = {"eta": args.eta, "success_bonus": args.success_bonus, "step_cost": args.step_cost}
+    env_over = {k: v for k, v in env_over.items() if v is not None}
+    if env_over and args.resume is not None:
+        _fail(parser, "environment overrides cannot change a resumed run")
+
+    # --- training (imports jax/brax) --------------------------------------------------------
+    from jaxsat.envs import WaypointParams
+    from jaxsat.training import checkpoints as ck
+    from jaxsat.training.ppo import train_ppo
+
+    try:
+        env_params = WaypointParams(**env_over)
+    except ValueError as e:
+        _fail(parser, str(e))
+    t0 = time.time()
+    try:
+        res = train_ppo(
+            cfg, run_dir, seed=args.seed, env_params=env_params, resume=args.resume is not None
+        )
+    except (RunError, ck.CheckpointError) as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    info = json.loads((run_dir / "run.json").read_text())
+    if res.params is None:
+        print("train.py: nothing trained and no checkpoint to export", file=sys.stderr)
+        return 1
+
+    final_eps = args.final_episodes
+    if final_eps is None:
+        final_eps = 64 if args.preset == "smoke" else 2000
+    final = {}
+    if final_eps > 0:
+        from jaxsat.baseline import run_baseline
+
+        policy = ck.policy_from_params(res.params, res.network_config)
+        env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
+        te = time.time()
+        final = run_baseline(policy, final_eps, seed=10_000 + int(info["seed"]), params=env_params)
+        final.pop("paper", None)
+        print(
+            f"final policy on {final_eps} fresh episodes: "
+            f"success {100 * final['success_rate']:.2f}%, {final['time_per_m']:.3f} s/m, "
+            f"path ratio {final['path_ratio']:.3f}, "
+            f"mean time {final['time_s_mean']:.1f} s ({time.time() - te:.1f} s)"
+        )
+    meta = {
+        "command": "python " + shlex.join([Path(sys.argv[0]).name] + list(sys.argv[1:]))
+        if argv is None
+        else "python train.py " + shlex.join(argv),
+        "preset": args.preset,
+        "seed": int(info["seed"]),
+        "ppo": info["ppo"],
+        "env": info["env"],
+        "devices": devices,
+        "steps": int(res.steps),
+        "wall_s": round(res.wall_s, 2),
+        "final_eval_metrics": {
+            k: v for k, v in res.metrics.items() if k.startswith("eval/episode_")
+        },
+        "final_fresh_episodes": final,
+        "run_dir": str(run_dir),
+    }
+    try:
+        ck.export_policy(export_dir, res.params, res.network_config, meta)
+    except ck.CheckpointError as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    print(f"exported policy to {export_dir} (total {time.time() - t0:.1f} s this call)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
