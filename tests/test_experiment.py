@@ -1,0 +1,163 @@
+"""Scenario runner: waypoint sequencing and metrics against a plain numpy loop; scenario checks."""
+
+from __future__ import annotations
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from jaxsat.experiment import METRICS, run_scenario, summarize
+from jaxsat.plants.cw import N_DEFAULT
+from jaxsat.scenarios import AgentSpec, Scenario, experiment, load_scenario
+
+KP, KD = 0.02, 0.5
+
+
+def pd_policy(obs):
+    """A stand-in policy: PD on the observation (obs scaled like the training env)."""
+    return jnp.clip(-KP * 1000.0 * obs[..., :3] - KD * obs[..., 3:], -1.0, 1.0)
+
+
+def _reference(scenario, n=N_DEFAULT, dt=1.0):
+    """Independent numpy loop: expm dynamics, HL planner, SPEC metrics."""
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 0], A[3, 4], A[4, 3], A[5, 2] = 3 * n * n, 2 * n, -2 * n, -n * n
+    M = np.zeros((9, 9))
+    M[:6, :6], M[3:6, 6:] = A * dt, np.eye(3) * dt
+    E = scipy.linalg.expm(M)
+    Phi, Gam = E[:6, :6], E[:6, 6:]
+    agents = scenario.agents
+    x = [np.r_[a.start, 0, 0, 0] for a in agents]
+    idx = [0] * len(agents)
+    wpt = [0.0] * len(agents)
+    out = dict(targets=0, dist=0.0, dv=0.0, finish=[0.0] * len(agents), vmax=0.0)
+    min_sep, min_chief = np.inf, min(np.linalg.norm(a.start) for a in agents)
+    t = 0.0
+    while any(i < len(a.waypoints) for i, a in zip(idx, agents, strict=True)):
+        t += dt
+        new = []
+        for k, a in enumerate(agents):
+            wp = np.array(a.waypoints[min(idx[k], len(a.waypoints) - 1)])
+            obs = np.r_[(x[k][:3] - wp) / 1000.0, x[k][3:]]
+            u = np.clip(-KP * 1000 * obs[:3] - KD * obs[3:], -1, 1)
+            xn = Phi @ x[k] + Gam @ u
+            if idx[k] < len(a.waypoints):
+                out["dist"] += np.linalg.norm(xn[:3] - x[k][:3])
+                out["dv"] += np.linalg.norm(u) * dt
+                out["vmax"] = max(out["vmax"], np.linalg.norm(xn[3:]))
+                wpt[k] += dt
+                if np.linalg.norm(xn[:3] - wp) < scenario.acceptance_radius:
+                    out["targets"] += 1
+                    idx[k] += 1
+                    wpt[k] = 0.0
+                elif wpt[k] >= scenario.waypoint_timeout:
+                    idx[k] += 1
+                    wpt[k] = 0.0
+                if idx[k] == len(a.waypoints):
+                    out["finish"][k] = t
+            new.append(xn)
+        x = new
+        pos = np.array([v[:3] for v in x])
+        min_chief = min(min_chief, np.linalg.norm(pos, axis=1).min())
+        for i in range(len(pos)):
+            for j in range(i + 1, len(pos)):
+                min_sep = min(min_sep, np.linalg.norm(pos[i] - pos[j]))
+    return out, min_sep, min_chief
+
+
+@pytest.fixture(scope="module")
+def exp2_cw():
+    return run_scenario(experiment("exp2", "cw"), pd_policy, runs=2)
+
+
+def test_runner_matches_numpy_reference(exp2_cw):
+    ref, min_sep, min_chief = _reference(experiment("exp2", "cw"))
+    r = {k: float(v[0]) for k, v in exp2_cw.items() if k in METRICS}
+    assert r["targets_reached"] == ref["targets"] == 8
+    np.testing.assert_allclose(r["time_s"], max(ref["finish"]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r["distance_m"], ref["dist"], rtol=1e-8)
+    np.testing.assert_allclose(r["delta_v"], ref["dv"], rtol=1e-8)
+    np.testing.assert_allclose(r["max_speed"], ref["vmax"], rtol=1e-8)
+    np.testing.assert_allclose(r["min_separation_m"], min_sep, rtol=1e-6)
+    np.testing.assert_allclose(r["min_chief_distance_m"], min_chief, rtol=1e-6)
+    assert r["rta_active_fraction"] == 0.0
+    np.testing.assert_array_equal(exp2_cw["time_s"][0], exp2_cw["time_s"][1])  # CW: deterministic
+
+
+def test_timeout_skips_to_next_waypoint():
+    """A policy that never thrusts: every waypoint task times out, no target is reached."""
+    sc = Scenario(
+        "idle", (AgentSpec((100.0, 0, 0), ((300.0, 0, 0), (-300.0, 0, 0))),), waypoint_timeout=40.0
+    )
+    r = run_scenario(sc, lambda o: 0.0 * o[..., :3], runs=1)
+    assert int(r["targets_reached"][0]) == 0
+    np.testing.assert_allclose(r["time_s"][0], 80.0)
+    assert float(r["delta_v"][0]) == 0.0
+
+
+def test_summary_json_is_strict(exp2_cw):
+    s = summarize(exp2_cw)
+    for k in METRICS:
+        assert k in s and f"{k}_sd" in s
+    assert s["runs"] == 2
+    json.dumps(s, allow_nan=False)
+    single = summarize(run_scenario(experiment("exp1", "cw"), pd_policy, runs=1))
+    assert single["min_separation_m"] is None  # one agent: no agent-agent separation
+
+
+def test_trajectory_output_shapes():
+    sc = experiment("exp1", "cw")
+    r = run_scenario(sc, pd_policy, runs=1, trajectory=True)
+    tr = r["trajectory"]
+    T = tr["t"].shape[1]
+    assert tr["true"].shape == (1, T, 1, 6) and tr["applied"].shape == (1, T, 1, 3)
+    alive = tr["running"][0, :, 0]
+    np.testing.assert_allclose(tr["t"][0][alive].max(), r["time_s"][0])
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(agents=(AgentSpec((0, 0, 0), ((1, 2, 3),)),)), "keep-out"),
+        (dict(agents=(AgentSpec((100, 0, 0), ((0, 0, 2000),)),)), "out of bounds"),
+        (
+            dict(
+                agents=(AgentSpec((100, 0, 0), ((1, 2, 3),)), AgentSpec((120, 0, 0), ((1, 2, 3),)))
+            ),
+            "keep-out",
+        ),
+        (dict(plant="mujoco"), "plant"),
+        (dict(acceptance_radius=-1.0), "acceptance_radius"),
+        (dict(waypoint_timeout=0.0), "waypoint_timeout"),
+    ],
+)
+def test_bad_scenarios_are_refused(kw, match):
+    base = dict(name="bad", agents=(AgentSpec((100.0, 0, 0), ((1, 2, 3),)),))
+    with pytest.raises(ValueError, match=match):
+        Scenario(**(base | kw))
+
+
+def test_bad_agent_specs():
+    with pytest.raises(ValueError, match="waypoints"):
+        AgentSpec((100.0, 0, 0), ())
+    with pytest.raises(ValueError, match="start"):
+        AgentSpec((100.0, float("nan"), 0), ((1, 2, 3),))
+    with pytest.raises(ValueError, match="experiment"):
+        experiment("exp9")
+
+
+def test_scenario_files_round_trip(tmp_path):
+    sc = experiment("exp3", "sim")
+    (tmp_path / "s.json").write_text(json.dumps(sc.to_dict()))
+    assert load_scenario(tmp_path / "s.json") == sc
+    (tmp_path / "s.toml").write_text(
+        'name = "t"\nplant = "cw"\n[[agents]]\nstart = [-200, 0, 0]\nwaypoints = [[300, 0, 0]]\n'
+    )
+    assert load_scenario(tmp_path / "s.toml").agents[0].waypoints == ((300.0, 0.0, 0.0),)
+    (tmp_path / "bad.json").write_text(json.dumps({"name": "x", "agents": [], "colour": 1}))
+    with pytest.raises(ValueError, match="colour"):
+        load_scenario(tmp_path / "bad.json")
