@@ -1,0 +1,177 @@
+"""J2 plant ("LINCS SIM"): nonlinear two-body + J2 in ECI, fixed-step RK4, asynchronous timing.
+
+The chief flies the orbit of ``ChiefOrbit`` (default 500 km circular, i = 51.6 deg); deputies are
+given and observed as Hill relative states (chief at the Hill origin). Internally the chief is an
+absolute ECI state and each deputy an ECI offset from it, all float64, propagated together with
+RK4 substeps; Hill-frame thrust is rotated into ECI at every RK stage with the stage chief state.
+One ``step`` is one policy tick of ``jaxsat.plants.timing.Timing`` (jitter, latency, zero-order
+hold).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxsat.dynamics.orbit import (
+    J2_EARTH,
+    MU_EARTH,
+    R_EARTH,
+    eci_rel_to_hill,
+    elements_to_eci,
+    hill_to_eci_rel,
+    j2_relative_substeps,
+)
+from jaxsat.plants.base import Plant
+from jaxsat.plants.timing import Timing, timed_tick
+from jaxsat.validation import check_positive, check_range
+
+__all__ = ["ChiefOrbit", "J2Plant", "J2State"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ChiefOrbit:
+    """Chief classical elements: a (m), e, inclination/RAAN/argument of perigee/true anomaly (deg).
+
+    Ranges: a > 0 with perigee a(1 - e) above R_E; e in [0, 1); inc_deg in [0, 180];
+    raan_deg, argp_deg, nu_deg in [-360, 360].
+    """
+
+    a: float = R_EARTH + 500e3
+    e: float = 0.0
+    inc_deg: float = 51.6
+    raan_deg: float = 0.0
+    argp_deg: float = 0.0
+    nu_deg: float = 0.0
+
+    def __post_init__(self):
+        check_positive("ChiefOrbit", "a", self.a)
+        check_range("ChiefOrbit", "e", self.e, 0.0, 1.0, closed=(True, False))
+        check_range("ChiefOrbit", "inc_deg", self.inc_deg, 0.0, 180.0)
+        for name in ("raan_deg", "argp_deg", "nu_deg"):
+            check_range("ChiefOrbit", name, getattr(self, name), -360.0, 360.0)
+        if self.a * (1.0 - self.e) <= R_EARTH:
+            raise ValueError(
+                f"ChiefOrbit: perigee radius a(1 - e) = {self.a * (1.0 - self.e):.1f} m must be "
+                f"above R_E = {R_EARTH} m (a in ({R_EARTH / (1.0 - self.e):.1f}, inf) for this e)"
+            )
+
+    def eci_state(self, mu: float = MU_EARTH) -> jax.Array:
+        """Chief ECI state (6,) float64, m and m/s."""
+        rad = math.radians
+        return elements_to_eci(
+            jnp.float64(self.a),
+            jnp.float64(self.e),
+            rad(self.inc_deg),
+            rad(self.raan_deg),
+            rad(self.argp_deg),
+            rad(self.nu_deg),
+            mu,
+        )
+
+
+@struct.dataclass
+class J2State:
+    """J2 plant state: chief ECI (6,), deputy ECI offsets (A, 6), held Hill thrust (A, 3) N,
+    elapsed time (), last tick's duration () s and applied delta-v (A,) m/s; all float64."""
+
+    chief: jax.Array
+    d_eci: jax.Array
+    u_held: jax.Array
+    t: jax.Array
+    last_dt: jax.Array
+    last_dv: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class J2Plant(Plant):
+    """Two-body + J2 plant with asynchronous control timing (SPEC section 3, "LINCS SIM").
+
+    ``n`` is the chief's Keplerian mean motion sqrt(mu/a^3) (rad/s; the RTA's CW drift model),
+    ``dt`` the nominal policy period (s), ``mass`` the deputy mass (kg). ``j2 = 0`` gives pure
+    two-body dynamics.
+    """
+
+    orbit: ChiefOrbit = ChiefOrbit()
+    timing: Timing = Timing()
+    mass: float = 1.0
+    mu: float = MU_EARTH
+    r_e: float = R_EARTH
+    j2: float = J2_EARTH
+
+    def __post_init__(self):
+        if not isinstance(self.orbit, ChiefOrbit):
+            raise ValueError(f"J2Plant.orbit must be a ChiefOrbit, got {self.orbit!r}")
+        if not isinstance(self.timing, Timing):
+            raise ValueError(f"J2Plant.timing must be a Timing, got {self.timing!r}")
+        check_positive("J2Plant", "mass", self.mass)
+        check_positive("J2Plant", "mu", self.mu)
+        check_positive("J2Plant", "r_e", self.r_e)
+        check_range("J2Plant", "j2", self.j2, 0.0, 1e-2)
+
+    @property
+    def n(self) -> float:
+        """Chief mean motion sqrt(mu / a^3), rad/s."""
+        return math.sqrt(self.mu / self.orbit.a**3)
+
+    @property
+    def dt(self) -> float:
+        """Nominal policy period, s."""
+        return self.timing.period
+
+    def init(self, rel0, key=None) -> J2State:
+        """State from deputies' Hill relative states rel0 (A, 6); no thrust held, t = 0."""
+        rel0 = jnp.asarray(rel0, jnp.float64)
+        chief = self.orbit.eci_state(self.mu)
+        zero = jnp.zeros((), jnp.float64)
+        return J2State(
+            chief=chief,
+            d_eci=hill_to_eci_rel(chief, rel0),
+            u_held=jnp.zeros(rel0.shape[:-1] + (3,), jnp.float64),
+            t=zero,
+            last_dt=zero,
+            last_dv=jnp.zeros(rel0.shape[:-1], jnp.float64),
+        )
+
+    def advance(self, state: J2State, thrust, h, nsteps: int) -> J2State:
+        """Propagate nsteps RK4 substeps of h s under constant Hill thrust (A, 3) N (no timing)."""
+        chief, d = j2_relative_substeps(
+            state.chief, state.d_eci, thrust, h, nsteps, self.mass, self.mu, self.r_e, self.j2
+        )
+        return state.replace(chief=chief, d_eci=d, t=state.t + h * nsteps)
+
+    def step(self, state: J2State, thrust, key=None) -> J2State:
+        """One policy tick under Hill thrust (A, 3) N; takes effect after the latency."""
+        thrust = jnp.asarray(thrust, jnp.float64)
+        t0 = state.t
+        new, duration = timed_tick(self.timing, self.advance, state, state.u_held, thrust, key)
+        lat = self.timing.latency
+        dv = (
+            jnp.linalg.norm(state.u_held, axis=-1) * lat
+            + jnp.linalg.norm(thrust, axis=-1) * (duration - lat)
+        ) / self.mass
+        return new.replace(u_held=thrust, t=t0 + duration, last_dt=duration, last_dv=dv)
+
+    def true_state(self, state: J2State) -> jax.Array:
+        """Deputies' Hill relative states (A, 6), m and m/s."""
+        return eci_rel_to_hill(state.chief, state.d_eci)
+
+    def with_true_state(self, state: J2State, rel) -> J2State:
+        """State with the deputies' Hill relative states replaced by rel (A, 6)."""
+        return state.replace(d_eci=hill_to_eci_rel(state.chief, jnp.asarray(rel, jnp.float64)))
+
+    def last_duration(self, state: J2State) -> jax.Array:
+        """Duration of the last tick, s (0 before the first)."""
+        return state.last_dt
+
+    def last_delta_v(self, state: J2State) -> jax.Array:
+        """Delta-v |u|/m integrated over the last tick, held and new action (A,), m/s."""
+        return state.last_dv
+
+    def deputies_eci(self, state: J2State) -> jax.Array:
+        """Absolute deputy ECI states (A, 6), m and m/s."""
+        return state.chief + state.d_eci
