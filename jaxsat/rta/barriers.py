@@ -1,0 +1,183 @@
+"""RTA constraint rows (SPEC section 5) as pure functions, in the form G u >= h, u in N.
+
+Hill frame, SI units. For deputy i with Hill state x_i = (dr_i, dv_i) (6,), CW drift
+f(x) = [3n^2 x + 2n yd, -2n xd, -n^2 z] and acceleration f(x_i) + u/m:
+
+- collision with every other agent j (the chief is j = 0 with zero state and acceleration):
+  h = (|dr_i - dr_j|^2 - r_c^2)/2, hd = d.w (d = dr_i - dr_j, w = dv_i - dv_j),
+  hdd = |w|^2 - d.acc_j + d.(f_i + u/m); row hdd + (g0 + g1) hd + g0 g1 h >= 0
+- speed: b = (v_c^2 - |dv_i|^2)/2, bd = -dv_i.(f_i + u/m); row bd + g2 b >= 0
+  (the paper prints g2 * bd, a typo: the class-K term acts on b itself)
+- acceleration: a_c^2 - acc_meas_i.(f_i + u/m) >= 0
+- thrust box: f_c - |u_k| >= 0, two linear rows per axis
+- discrete-time speed (second pass, a1 = the first pass's clipped acceleration):
+  -(dv_i + dt a1).(f_i + u/m) + (dt/2)|a1|^2 + g2 b >= 0, the one-step ZOH speed growth
+  (|v + dt a|^2 = |v|^2 + 2 dt v.a + dt^2 |a|^2) linearised at a1.
+
+Rows are ordered [collision (M), speed, acceleration, discrete speed (1)] (+ box (6) with
+include_box=True; the filter passes the box to the solver, which treats it in closed form). An
+unused row is inert padding (G = 0, h = -1: 0 >= -1 always holds), so shapes are static.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+
+from jaxsat.dynamics.cw import cw_drift
+from jaxsat.validation import check_positive, check_range
+
+__all__ = [
+    "RTAParams",
+    "INERT_H",
+    "accel_row",
+    "box_rows",
+    "collision_rows",
+    "discrete_speed_row",
+    "num_rows",
+    "roundabout_bias",
+    "rta_rows",
+    "speed_row",
+]
+
+INERT_H = -1.0  # h of a padding row (G = 0): never active
+
+
+@dataclasses.dataclass(frozen=True)
+class RTAParams:
+    """RTA filter parameters (SI). Defaults: SPEC section 5 / the paper's Table (r_c .. f_c).
+
+    r_c collision radius m; v_c speed limit m/s; a_c acceleration limit m/s^2; f_c per-axis
+    thrust bound N; mass kg; g0, g1 collision HOCBF gains 1/s; g2 speed CBF gain 1/s; gamma3
+    slack penalty; dt control period s (discrete-time speed row); roundabout: add the bias
+    beta (N) along z_hat x d_hat for each obstacle within bias_range * r_c; discrete_speed:
+    second pass with the discrete-time speed row. roundabout=False, discrete_speed=False is the
+    paper's pure filter. active_tol (N): |u - u_nom| above it counts as an intervention.
+    """
+
+    r_c: float = 50.0
+    v_c: float = 3.0
+    a_c: float = 1.732
+    f_c: float = 1.0
+    mass: float = 1.0
+    g0: float = 0.1
+    g1: float = 0.3
+    g2: float = 0.5
+    gamma3: float = 1e6
+    dt: float = 1.0
+    roundabout: bool = True
+    beta: float = 0.5
+    bias_range: float = 2.0
+    discrete_speed: bool = True
+    active_tol: float = 1e-6
+
+    def __post_init__(self):
+        o = "RTAParams"
+        for name in ("r_c", "v_c", "a_c", "f_c", "mass", "g0", "g1", "g2", "dt"):
+            check_positive(o, name, getattr(self, name))
+        check_range(o, "gamma3", self.gamma3, 1.0, 1e10)
+        check_positive(o, "beta", self.beta, allow_zero=True)
+        check_range(o, "bias_range", self.bias_range, 1.0, 100.0)
+        check_range(o, "active_tol", self.active_tol, 0.0, 1.0)
+        for name in ("roundabout", "discrete_speed"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{o}.{name} must be a bool, got {getattr(self, name)!r}")
+        if not math.isfinite(self.g0 * self.g1):
+            raise ValueError(f"{o}.g0 * g1 must be finite")
+
+    @classmethod
+    def pure(cls, **kw) -> RTAParams:
+        """The paper's filter: no roundabout bias, no discrete-time speed pass."""
+        return cls(roundabout=False, discrete_speed=False, **kw)
+
+
+def num_rows(n_obstacles: int, include_box: bool = False) -> int:
+    """Rows per deputy for n_obstacles collision rows (other deputies + chief)."""
+    return n_obstacles + 3 + (6 if include_box else 0)
+
+
+def collision_rows(own, others, others_acc, n, p: RTAParams, valid=None):
+    """HOCBF collision rows -> (G (M,3), h (M,)). own (6,), others (M,6), others_acc (M,3)."""
+    f = cw_drift(own, n)
+    d = own[:3] - others[:, :3]
+    w = own[3:] - others[:, 3:]
+    hb = 0.5 * (jnp.sum(d * d, -1) - p.r_c**2)
+    hd = jnp.sum(d * w, -1)
+    known = jnp.sum(w * w, -1) - jnp.sum(d * others_acc, -1) + d @ f
+    G = d / p.mass
+    h = -(known + (p.g0 + p.g1) * hd + p.g0 * p.g1 * hb)
+    if valid is not None:
+        G = jnp.where(valid[:, None], G, 0.0)
+        h = jnp.where(valid, h, INERT_H)
+    return G, h
+
+
+def speed_row(own, n, p: RTAParams):
+    """Continuous-time speed CBF row -> (G (3,), h ()): -v.(f + u/m) + g2 b >= 0."""
+    v = own[3:]
+    b = 0.5 * (p.v_c**2 - v @ v)
+    return -v / p.mass, v @ cw_drift(own, n) - p.g2 * b
+
+
+def discrete_speed_row(own, a1, n, p: RTAParams):
+    """Discrete-time (ZOH, dt) speed row linearised at a1 (3,) m/s^2 -> (G (3,), h ())."""
+    v = own[3:]
+    b = 0.5 * (p.v_c**2 - v @ v)
+    q = v + p.dt * a1
+    return -q / p.mass, q @ cw_drift(own, n) - 0.5 * p.dt * (a1 @ a1) - p.g2 * b
+
+
+def accel_row(own, own_acc, n, p: RTAParams):
+    """Acceleration row -> (G (3,), h ()): a_c^2 - acc_meas.(f + u/m) >= 0."""
+    return -own_acc / p.mass, own_acc @ cw_drift(own, n) - p.a_c**2
+
+
+def box_rows(p: RTAParams, dtype=jnp.float64):
+    """Thrust box rows -> (G (6,3), h (6,)): u_k >= -f_c and -u_k >= -f_c."""
+    eye = jnp.eye(3, dtype=dtype)
+    return jnp.concatenate([eye, -eye]), jnp.full((6,), -p.f_c, dtype)
+
+
+def rta_rows(
+    own, others, others_acc, own_acc, n, p: RTAParams, *, valid=None, a1=None, include_box=False
+):
+    """All rows of one deputy -> (G (M+3, 3), h (M+3,)) [(M+9) with box], G u >= h, u in N.
+
+    own (6,) Hill state; others (M,6) states of the other deputies and the chief (a zero row);
+    others_acc (M,3) their accelerations; own_acc (3,) measured own acceleration (m/s^2);
+    n mean motion rad/s; valid (M,) optional mask of real obstacles; a1 (3,) the first pass's
+    clipped acceleration to enable the discrete-time speed row (None: inert padding row);
+    include_box appends the six thrust-box rows.
+    """
+    dtype = own.dtype
+    Gc, hc = collision_rows(own, others, others_acc, n, p, valid)
+    Gs, hs = speed_row(own, n, p)
+    Ga, ha = accel_row(own, own_acc, n, p)
+    if a1 is None:
+        Gd, hd = jnp.zeros((3,), dtype), jnp.asarray(INERT_H, dtype)
+    else:
+        Gd, hd = discrete_speed_row(own, a1, n, p)
+    G = jnp.concatenate([Gc, Gs[None], Ga[None], Gd[None]])
+    h = jnp.concatenate([hc, hs[None], ha[None], hd[None]])
+    if include_box:
+        Gb, hb = box_rows(p, dtype)
+        G, h = jnp.concatenate([G, Gb]), jnp.concatenate([h, hb])
+    return G, h
+
+
+def roundabout_bias(own, others, p: RTAParams, valid=None):
+    """Same-handed bias (3,) N: beta z_hat x d_hat per obstacle within bias_range * r_c.
+
+    d_hat is the unit vector from the obstacle to the agent (horizontal rotation about z).
+    """
+    d = own[:3] - others[:, :3]
+    dist2 = jnp.sum(d * d, -1)
+    near = dist2 < (p.bias_range * p.r_c) ** 2
+    if valid is not None:
+        near = near & valid
+    safe = jnp.where(dist2 > 0, dist2, 1.0)
+    dhat = d / jnp.sqrt(safe)[:, None]
+    zxd = jnp.stack([-dhat[:, 1], dhat[:, 0], jnp.zeros_like(dhat[:, 0])], -1)
+    return p.beta * jnp.sum(jnp.where((near & (dist2 > 0))[:, None], zxd, 0.0), 0)
