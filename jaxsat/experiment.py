@@ -26,7 +26,14 @@ import numpy as np
 from jaxsat.plants.base import Plant
 from jaxsat.scenarios import Scenario
 
-__all__ = ["RunConfig", "make_plant", "make_filter", "run_scenario", "METRICS"]
+__all__ = [
+    "RunConfig",
+    "make_plant",
+    "make_filter",
+    "run_scenario",
+    "scenario_program",
+    "METRICS",
+]
 
 #: Metric names of SPEC section 6 / issue 7 (per run; ``summarize`` adds means and SDs).
 METRICS = (
@@ -95,10 +102,13 @@ def _pairwise_min(pos):
     return d.min()
 
 
-@functools.partial(
-    jax.jit, static_argnames=("plant", "policy", "rta", "config", "num_steps", "trajectory", "n_wp")
-)
-def _run_batch(plant, policy, rta, config, num_steps, trajectory, n_wp, start, wps, keys, tmo, acc):
+def scenario_program(plant, policy, rta, config, num_steps, trajectory, n_wp, start, wps, tmo, acc):
+    """One Monte Carlo run as a pure function ``run(key) -> (summary, trajectory or None)``.
+
+    start (A,3) and wps (A,W,3) m, tmo and acc (s, m) may be traced; plant, policy, rta,
+    config, num_steps, trajectory and n_wp (per-agent waypoint counts) are static. Not jitted:
+    ``_run_batch`` vmaps it, ``jaxsat.sweep`` also maps start/wps and filter gains per run.
+    """
     A = start.shape[0]
     n_wp_arr = jnp.asarray(n_wp, jnp.int32)
     f64 = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
@@ -143,6 +153,7 @@ def _run_batch(plant, policy, rta, config, num_steps, trajectory, n_wp, start, w
         nominal = action * config.f_c
         if rta is not None:
             applied, info = rta(obs, c["acc"], nominal, plant.n)
+            info = info if isinstance(info, dict) else vars(info)  # RTAInfo or a dict
             active = info["active"].astype(f64)
             interv = info["intervention"].astype(f64)
         else:
@@ -231,7 +242,27 @@ def _run_batch(plant, policy, rta, config, num_steps, trajectory, n_wp, start, w
         )
         return summarize(c), None
 
-    return jax.vmap(run)(keys)
+    return run
+
+
+@functools.partial(
+    jax.jit,
+    static_argnames=("plant", "policy", "rta", "config", "num_steps", "trajectory", "n_wp", "mesh"),
+)
+def _run_batch(
+    plant, policy, rta, config, num_steps, trajectory, n_wp, start, wps, keys, tmo, acc, mesh=None
+):
+    def batch(keys, start, wps, tmo, acc):
+        run = scenario_program(
+            plant, policy, rta, config, num_steps, trajectory, n_wp, start, wps, tmo, acc
+        )
+        return jax.vmap(run)(keys)
+
+    if mesh is not None:  # each device runs its slice of the runs (see jaxsat.sharding)
+        from jaxsat.sharding import shard_map_batch
+
+        batch = shard_map_batch(batch, mesh, n_batched=1, n_replicated=4)
+    return batch(keys, start, wps, jnp.asarray(tmo), jnp.asarray(acc))
 
 
 def run_scenario(
@@ -245,6 +276,7 @@ def run_scenario(
     config: RunConfig = RunConfig(),
     trajectory: bool = False,
     keys: jax.Array | None = None,
+    mesh: Any = None,
 ) -> dict[str, Any]:
     """Run a scenario `runs` times (Monte Carlo over every noise source) in one jitted program.
 
@@ -252,6 +284,8 @@ def run_scenario(
     rta: a filter ``(rel (A,6), acc (A,3), nominal (A,3) N, n) -> (thrust (A,3), info)``,
     default ``make_filter(scenario)``. Returns numpy arrays: each name of METRICS (runs,),
     per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays.
+    mesh: a ``jaxsat.sharding.batch_mesh()`` to split the runs over its devices (the batch is
+    padded to a multiple of the device count; results are the same as unsharded).
     """
     if runs < 1:
         raise ValueError(f"run_scenario: runs must be >= 1, got {runs}")
@@ -262,6 +296,11 @@ def run_scenario(
         keys = jax.random.split(jax.random.PRNGKey(seed), runs)
     # Policy ticks may be shorter than dt (timing jitter): leave 25% headroom.
     num_steps = int(math.ceil(scenario.horizon_s / plant.dt * 1.25)) + 10
+    n_keys = keys.shape[0]
+    if mesh is not None:
+        from jaxsat.sharding import pad_batch, padded_size, shard_batch
+
+        keys = shard_batch(pad_batch(np.asarray(keys), padded_size(n_keys, mesh)), mesh)
     summary, traj = _run_batch(
         plant,
         policy,
@@ -275,10 +314,11 @@ def run_scenario(
         keys,
         scenario.waypoint_timeout,
         scenario.acceptance_radius,
+        mesh=mesh,
     )
-    out = {k: np.asarray(v) for k, v in summary.items()}
+    out = {k: np.asarray(v)[:n_keys] for k, v in summary.items()}
     if traj is not None:
-        out["trajectory"] = {k: np.asarray(v) for k, v in traj.items()}
+        out["trajectory"] = {k: np.asarray(v)[:n_keys] for k, v in traj.items()}
     return out
 
 
