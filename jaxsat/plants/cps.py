@@ -1,0 +1,309 @@
+"""CPS plant: an emulation of the LINCS quadrotor-in-the-loop lab (SPEC section 3, "LINCS CPS").
+
+Each plant step (one control period dt of the inner "space" plant):
+
+1. the inner plant advances the simulated deputies under the commanded thrust (s0 -> s1);
+2. the space trajectory between s0 and s1 (cubic Hermite in position/velocity) is scaled into
+   the lab and, at the lab rate (``lab_rate`` Hz, a ``jax.lax.scan`` of dt * lab_rate
+   substeps), each emulated quadrotor tracks it: motion capture (noise, latency) -> velocity
+   estimate -> PD + feed-forward -> lab safety filter -> tilt/vertical limits -> thrust lag,
+   drag and Ornstein-Uhlenbeck gusts (exact ZOH per substep);
+3. the measured lab state (latest capture, velocity differenced over ``feedback_vel_window``)
+   is scaled back to the space frame. Coupling ``"state_feedback"`` (LINCS): it replaces the
+   simulated state of every emulated deputy (``inner.with_true_state``), so lab errors enter
+   the space dynamics amplified by 1/scale. Coupling ``"observation"``: the inner plant is
+   untouched and the measured state only forms the observation.
+
+``emulated`` marks which deputies fly in the lab (mixed setups); the others are simulated only
+and are bitwise those of the inner plant. The inner plant is a constructor field (a plant never
+imports another plant) and is used only through the Plant interface.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxsat.dynamics.quadrotor import (
+    GustParams,
+    LabFrame,
+    MocapParams,
+    QuadParams,
+    SafetyParams,
+    clip_acceleration,
+    hermite_reference,
+    lab_safety_filter,
+    lab_to_space,
+    mocap_estimate,
+    mocap_push,
+    ou_step,
+    quad_discretize,
+    quad_step,
+    space_to_lab,
+    tracking_command,
+)
+from jaxsat.plants.base import Plant
+from jaxsat.validation import check_range
+
+__all__ = ["CPSPlant", "CPSState", "COUPLINGS"]
+
+COUPLINGS = ("state_feedback", "observation")
+VELOCITY_SOURCES = ("difference", "ideal")
+
+
+@struct.dataclass
+class CPSState:
+    """Inner plant state plus the lab: quad states, gusts, capture buffer, last measurement."""
+
+    inner: Any  # the inner (space) plant's state
+    quad: jax.Array  # (A, 3 lab axes, 3 [p, v, a]) true quadrotor state, m, m/s, m/s^2
+    gust: jax.Array  # (A, 3) OU gust acceleration, m/s^2
+    buf: jax.Array  # (A, L, 6) capture history, newest first: noisy position, true velocity
+    meas: jax.Array  # (A, 6) last measured state scaled to the Hill frame, m, m/s
+    filter_frac: jax.Array  # (A,) fraction of the last step's substeps the lab filter acted
+
+
+@dataclasses.dataclass(frozen=True)
+class CPSPlant(Plant):
+    """Emulated hardware in the loop around an inner space plant (see the module docstring)."""
+
+    inner: Plant
+    emulated: tuple[bool, ...] | None = None  # per deputy; None: all emulated
+    coupling: str = "state_feedback"
+    lab_rate: float = 100.0  # Hz, lab physics, controller and motion-capture rate
+    frame: LabFrame = LabFrame()
+    quad: QuadParams = QuadParams()
+    gust: GustParams = GustParams()
+    mocap: MocapParams = MocapParams()
+    safety: SafetyParams = SafetyParams()
+    velocity_source: str = "difference"  # "ideal": the capture reports the true velocity
+    ideal_tracking: bool = False  # quadrotor follows the reference exactly (limit case)
+
+    def __post_init__(self):
+        o = "CPSPlant"
+        if not isinstance(self.inner, Plant):
+            raise ValueError(f"{o}.inner must be a jaxsat Plant, got {type(self.inner).__name__}")
+        if self.coupling not in COUPLINGS:
+            raise ValueError(f"{o}.coupling must be one of {COUPLINGS}, got {self.coupling!r}")
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(
+                f"{o}.velocity_source must be one of {VELOCITY_SOURCES}, "
+                f"got {self.velocity_source!r}"
+            )
+        if self.emulated is not None:
+            if not (
+                isinstance(self.emulated, tuple)
+                and len(self.emulated) > 0
+                and all(isinstance(e, (bool, np.bool_)) for e in self.emulated)
+            ):
+                raise ValueError(
+                    f"{o}.emulated must be None or a non-empty tuple of bools (one per "
+                    f"deputy), got {self.emulated!r}"
+                )
+        check_range(o, "lab_rate", self.lab_rate, 1.0, 10000.0)
+        s = self.lab_rate * self.dt
+        if abs(s - round(s)) > 1e-9 * max(1.0, s) or round(s) < 1:
+            raise ValueError(
+                f"{o}.lab_rate * inner.dt must be a whole number >= 1 of lab substeps, got "
+                f"{self.lab_rate} Hz * {self.dt} s = {s}"
+            )
+        for name in ("ctrl_vel_window", "feedback_vel_window"):
+            val = getattr(self.mocap, name)
+            if round(val * self.lab_rate) < 1:
+                raise ValueError(
+                    f"{o}.mocap.{name} must be >= one lab sample (1/{self.lab_rate} s), got {val}"
+                )
+
+    # inner plant's constants ---------------------------------------------------------------
+    @property
+    def n(self) -> float:
+        return self.inner.n
+
+    @property
+    def dt(self) -> float:
+        return self.inner.dt
+
+    @property
+    def mass(self) -> float:
+        return self.inner.mass
+
+    # lab timing ----------------------------------------------------------------------------
+    @property
+    def substeps(self) -> int:
+        """Lab substeps per plant step."""
+        return int(round(self.lab_rate * self.dt))
+
+    @property
+    def h(self) -> float:
+        """Lab sample period, s."""
+        return self.dt / self.substeps
+
+    @property
+    def delay(self) -> int:
+        """Capture latency in lab samples."""
+        return int(round(self.mocap.latency * self.lab_rate))
+
+    @property
+    def ctrl_window(self) -> int:
+        return max(1, int(round(self.mocap.ctrl_vel_window * self.lab_rate)))
+
+    @property
+    def feedback_window(self) -> int:
+        return max(1, int(round(self.mocap.feedback_vel_window * self.lab_rate)))
+
+    @property
+    def buffer_len(self) -> int:
+        return self.delay + max(self.ctrl_window, self.feedback_window) + 1
+
+    # helpers -------------------------------------------------------------------------------
+    def _mask(self, A: int) -> jax.Array:
+        if self.emulated is None:
+            return jnp.ones((A,), bool)
+        if len(self.emulated) != A:
+            raise ValueError(
+                f"CPSPlant.emulated has {len(self.emulated)} entries but the state has {A} deputies"
+            )
+        return jnp.asarray(self.emulated, bool)
+
+    def _to_lab(self, rel):
+        fr = self.frame
+        return space_to_lab(rel, fr.matrix, np.asarray(fr.origin, float), fr.scale)
+
+    def _to_space(self, lab):
+        fr = self.frame
+        return lab_to_space(lab, fr.matrix, np.asarray(fr.origin, float), fr.scale)
+
+    def _measure(self, buf, window, h):
+        """Measured lab state (A, 6) from the capture buffer (samples h s apart)."""
+        p, v = mocap_estimate(buf[..., :3], self.delay, window, h)
+        if self.velocity_source == "ideal":
+            v = buf[:, self.delay, 3:]
+        return jnp.concatenate([p, v], axis=-1)
+
+    def _push(self, buf, x, xi):
+        """Capture the true quad state x (A, 3, 3): noisy position, true velocity."""
+        z = x[..., 0] + self.mocap.noise_std * xi
+        return mocap_push(buf, jnp.concatenate([z, x[..., 1]], axis=-1))
+
+    # Plant interface -----------------------------------------------------------------------
+    def init(self, rel0, key):
+        """CPS state from Hill relative states rel0 (A, 6); the lab starts on the reference."""
+        if key is None:
+            raise ValueError("CPSPlant.init needs a PRNG key (gusts and capture noise)")
+        k_inner, k_gust, k_cap = jax.random.split(key, 3)
+        inner = self.inner.init(rel0, k_inner)
+        s0 = self.inner.true_state(inner)
+        dtype = s0.dtype
+        A = s0.shape[0]
+        self._mask(A)
+        lab = self._to_lab(s0)
+        quad = jnp.stack([lab[:, :3], lab[:, 3:], jnp.zeros_like(lab[:, :3])], axis=-1)
+        gust = jnp.asarray(self.gust.sigma, dtype) * jax.random.normal(k_gust, (A, 3), dtype)
+        # constant-velocity history, newest first, so the first estimates are consistent
+        L = self.buffer_len
+        ages = jnp.arange(L, dtype=dtype) * self.h
+        pos = lab[:, None, :3] - ages[None, :, None] * lab[:, None, 3:]
+        pos = pos + self.mocap.noise_std * jax.random.normal(k_cap, pos.shape, dtype)
+        vel = jnp.broadcast_to(lab[:, None, 3:], pos.shape)
+        buf = jnp.concatenate([pos, vel], axis=-1)
+        meas = self._to_space(self._measure(buf, self.feedback_window, self.h))
+        return CPSState(
+            inner=inner,
+            quad=quad,
+            gust=gust,
+            buf=buf,
+            meas=meas,
+            filter_frac=jnp.zeros((A,), dtype),
+        )
+
+    def step(self, state: CPSState, thrust, key):
+        """One control period: inner step, lab tracking at the lab rate, coupling."""
+        return self._advance(state, thrust, key, trace=False)[0]
+
+    def step_trace(self, state: CPSState, thrust, key):
+        """step, plus the true lab states at every lab substep -> (state, (S, A, 6))."""
+        return self._advance(state, thrust, key, trace=True)
+
+    def _advance(self, state: CPSState, thrust, key, trace: bool):
+        if key is None:
+            raise ValueError("CPSPlant.step needs a PRNG key (gusts and capture noise)")
+        k_inner, k_lab = jax.random.split(key)
+        s0 = self.inner.true_state(state.inner)
+        inner1 = self.inner.step(state.inner, thrust, k_inner)
+        s1 = self.inner.true_state(inner1)
+        dtype = s1.dtype
+        A = s1.shape[0]
+        mask = self._mask(A)
+        L0, L1 = self._to_lab(s0), self._to_lab(s1)
+        P0, V0, P1, V1 = L0[:, :3], L0[:, 3:], L1[:, :3], L1[:, 3:]
+        # the step's actual duration (an inner plant with timing jitter varies it)
+        T = self.inner.elapsed(inner1) - self.inner.elapsed(state.inner)
+        S = self.substeps
+        h = T / S
+        qp, sp, fr = self.quad, self.safety, self.frame
+        Ad, Bd = quad_discretize(qp.thrust_lag, qp.drag, h, 2.0 * self.h, dtype)
+        kp, kd = qp.kp, qp.kd
+        lo, hi = fr.lo, fr.hi
+        sigma = self.gust.sigma
+
+        def body(carry, inp):
+            x, w, buf, nint = carry
+            k, xi_g, xi_m = inp
+            t0 = k.astype(dtype) * h
+            pr0, vr0 = hermite_reference(P0, V0, P1, V1, T, t0)
+            pr1, vr1 = hermite_reference(P0, V0, P1, V1, T, t0 + h)
+            a_ff = (vr1 - vr0) / h
+            if self.ideal_tracking:
+                x_new = jnp.stack([pr1, vr1, a_ff], axis=-1)
+                inter = jnp.zeros((A,), bool)
+            else:
+                meas = self._measure(buf, self.ctrl_window, h)
+                p_m, v_m = meas[:, :3], meas[:, 3:]
+                ff = a_ff if qp.feedforward else jnp.zeros_like(a_ff)
+                u = tracking_command(pr0, vr0, ff, p_m, v_m, kp, kd)
+                if sp.enabled:
+                    u, inter = lab_safety_filter(p_m, v_m, u, mask, lo, hi, sp)
+                else:
+                    inter = jnp.zeros((A,), bool)
+                u = clip_acceleration(u, qp.accel_h_max, qp.accel_z_max)
+                x_new = quad_step(x, u, w, Ad, Bd)
+            w_new = ou_step(w, sigma, self.gust.tau, h, xi_g)
+            buf = self._push(buf, x_new, xi_m)
+            out = jnp.concatenate([x_new[..., 0], x_new[..., 1]], axis=-1) if trace else None
+            return (x_new, w_new, buf, nint + inter.astype(dtype)), out
+
+        xi = jax.random.normal(k_lab, (2, S, A, 3), dtype)  # gust and capture noise
+        carry0 = (state.quad, state.gust, state.buf, jnp.zeros((A,), dtype))
+        (quad, gust, buf, nint), lab_traj = jax.lax.scan(
+            body, carry0, (jnp.arange(S), xi[0], xi[1])
+        )
+        meas = self._to_space(self._measure(buf, self.feedback_window, h))
+        if self.coupling == "state_feedback":
+            inner1 = self.inner.with_true_state(inner1, jnp.where(mask[:, None], meas, s1))
+        new = CPSState(inner=inner1, quad=quad, gust=gust, buf=buf, meas=meas, filter_frac=nint / S)
+        return new, lab_traj
+
+    def observe(self, state: CPSState) -> jax.Array:
+        """Measured (scaled back) state for emulated deputies, the inner observation otherwise."""
+        obs = self.inner.observe(state.inner)
+        mask = self._mask(obs.shape[0])
+        return jnp.where(mask[:, None], state.meas.astype(obs.dtype), obs)
+
+    def true_state(self, state: CPSState) -> jax.Array:
+        """Inner plant's Hill states (under state feedback: the measured states of emulated)."""
+        return self.inner.true_state(state.inner)
+
+    def with_true_state(self, state: CPSState, rel) -> CPSState:
+        return state.replace(inner=self.inner.with_true_state(state.inner, rel))
+
+    def elapsed(self, state: CPSState) -> jax.Array:
+        return self.inner.elapsed(state.inner)
+
+    def lab_state(self, state: CPSState) -> jax.Array:
+        """True quadrotor lab states (A, 6): position m, velocity m/s (lab frame)."""
+        return jnp.concatenate([state.quad[..., 0], state.quad[..., 1]], axis=-1)
