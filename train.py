@@ -144,6 +144,8 @@ def main(argv=None) -> int:
         _fail(parser, f"--final-episodes must be >= 0, got {args.final_episodes}")
     if args.resume is not None and args.out is not None and args.out != args.resume:
         _fail(parser, "--out and --resume name different directories; give one")
+    if args.resume is None and args.num_envs is not None and args.num_envs % devices:
+        _fail(parser, f"--num-envs {args.num_envs} is not divisible by the {devices} devices")
     try:
         cfg = get_preset(
             args.preset,

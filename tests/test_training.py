@@ -1,0 +1,217 @@
+"""train.py, checkpoints, export and load_policy (issue 3).
+
+One smoke training run (subprocess, float32, 2 host devices) is shared by the module; the
+argument-validation tests call train.main in-process (they fail before anything compiles)
+plus one subprocess check of the exit status.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train as train_cli  # noqa: E402
+from jaxsat.training import checkpoints as ck  # noqa: E402
+from jaxsat.training.ppo import PRESETS, RunError, validate_run_dir  # noqa: E402
+
+
+def _run_train(args, timeout=240):
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("train") / "smoke"
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    p = _run_train(["--preset", "smoke", "--out", str(run), "--final-episodes", "0"])
+    wall = time.time() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return run, (wall, cpu), p.stdout
+
+
+def test_smoke_training_end_to_end(smoke_run):
+    run, (wall, cpu), out = smoke_run
+    cfg = PRESETS["smoke"]
+    # CPU seconds of the training process (wall time on a shared machine measures the load)
+    assert cpu < 60.0, f"smoke training used {cpu:.1f} CPU s ({wall:.1f} s wall)"
+    # progress lines: steps, steps/s, success, return, elapsed, ETA
+    lines = [ln for ln in out.splitlines() if ln.startswith("step ")]
+    assert len(lines) == cfg.num_evals
+    for key in ("steps/s", "success", "return", "elapsed", "ETA"):
+        assert key in lines[-1]
+    recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == [i * cfg.eval_interval for i in range(cfg.num_evals)]
+    assert all(0.0 <= r["eval_success"] <= 1.0 for r in recs)
+    steps = [s for s, _ in ck.list_checkpoints(run / "checkpoints")]
+    assert steps == [i * cfg.eval_interval for i in range(1, cfg.num_evals)]
+    meta = json.loads((run / "policy" / "policy.json").read_text())
+    assert meta["steps"] == cfg.total_steps and meta["preset"] == "smoke"
+    assert "train.py" in meta["command"] and meta["wall_s"] > 0
+    size = sum(f.stat().st_size for f in (run / "policy").iterdir())
+    assert size < 2_000_000
+
+
+def test_export_load_identical_actions(smoke_run):
+    run, _, _ = smoke_run
+    params = ck.load_checkpoint(run)  # latest checkpoint = the final params
+    netcfg = ck.checkpoint_network_config(run)
+    from_ckpt = ck.policy_from_params(params, netcfg)
+    exported = ck.load_policy(run / "policy")
+    obs = jax.random.normal(jax.random.PRNGKey(1), (257, 6), jnp.float32)
+    obs = obs * jnp.array([0.3, 0.3, 0.3, 2.0, 2.0, 2.0], jnp.float32)
+    a_ckpt = np.asarray(jax.jit(from_ckpt)(obs))
+    a_exp = np.asarray(jax.jit(exported)(obs))
+    assert a_exp.dtype == np.float32 and a_exp.shape == (257, 3)
+    np.testing.assert_array_equal(a_exp, a_ckpt)
+    assert np.all(np.abs(a_exp) <= 1.0)
+    # batched over any leading shape, float64 input under x64 (eager vs jit may differ in
+    # float32 rounding from a different fusion order: ~1e-7 per layer)
+    a3 = np.asarray(exported(np.asarray(obs, np.float64).reshape(257, 1, 6)))
+    np.testing.assert_allclose(a3.reshape(257, 3), a_exp, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(exported(obs[0])), a_exp[0], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(jax.jit(exported)(obs)), a_exp)  # deterministic
+    # independent reference: the exported MLP evaluated in numpy float64
+    with np.load(run / "policy" / "params.npz") as z:
+        w = {k: z[k].astype(np.float64) for k in z.files}
+    x = (np.asarray(obs, np.float64) - w["normalizer/mean"]) / w["normalizer/std"]
+    layers = sorted(
+        {k.split("/")[2] for k in w if k.startswith("policy/params/")},
+        key=lambda s: int(s.split("_")[1]),
+    )
+    for i, name in enumerate(layers):
+        x = x @ w[f"policy/params/{name}/kernel"] + w[f"policy/params/{name}/bias"]
+        if i < len(layers) - 1:
+            x = x / (1.0 + np.exp(-x))  # swish
+    ref = np.tanh(x[:, :3])  # tanh-normal mode: tanh of the location
+    np.testing.assert_allclose(a_exp, ref, atol=2e-5)
+
+
+def test_resume_continues_step_count(smoke_run, tmp_path):
+    run, _, _ = smoke_run
+    cfg = PRESETS["smoke"]
+    copy = tmp_path / "resumed"
+    shutil.copytree(run, copy)
+    shutil.rmtree(copy / "policy")
+    # simulate a kill after the first checkpoint: drop the last one and its metrics line
+    last = ck.latest_checkpoint(copy / "checkpoints")[1]
+    shutil.rmtree(last)
+    lines = (copy / "metrics.jsonl").read_text().splitlines()
+    (copy / "metrics.jsonl").write_text("\n".join(lines[:-1]) + "\n")
+    (copy / "checkpoints" / f"{cfg.total_steps:012d}").mkdir()  # a half-written one
+    p = _run_train(["--resume", str(copy), "--final-episodes", "0"])
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert f"step {cfg.eval_interval:,}" in p.stdout  # resumed from that checkpoint
+    recs = [json.loads(ln) for ln in (copy / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in recs] == [i * cfg.eval_interval for i in range(cfg.num_evals)]
+    steps = [s for s, _ in ck.list_checkpoints(copy / "checkpoints")]
+    assert steps[-1] == cfg.total_steps
+    meta = json.loads((copy / "policy" / "policy.json").read_text())
+    assert meta["steps"] == cfg.total_steps
+    assert json.loads((copy / "run.json").read_text())["segments"] == 2
+
+
+def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
+    run, _, _ = smoke_run
+    with pytest.raises(ck.CheckpointError, match="does not exist"):
+        ck.load_checkpoint(tmp_path / "nowhere")
+    with pytest.raises(ck.CheckpointError, match="no complete checkpoint"):
+        ck.load_checkpoint(tmp_path)
+    bad = tmp_path / "ckpts"
+    shutil.copytree(run / "checkpoints", bad)
+    step_dir = ck.latest_checkpoint(bad)[1]
+    for f in step_dir.rglob("*"):
+        if f.is_file() and f.name not in (ck.COMPLETE_FILE, ck.NETWORK_FILE):
+            f.write_bytes(b"\x00garbage")
+    with pytest.raises(ck.CheckpointError, match="corrupt"):
+        ck.load_checkpoint(step_dir)
+    incomplete = tmp_path / "ckpts2" / f"{123:012d}"
+    shutil.copytree(step_dir, incomplete)
+    (incomplete / ck.COMPLETE_FILE).unlink()
+    with pytest.raises(ck.CheckpointError, match="incomplete"):
+        ck.load_checkpoint(incomplete)
+    exp = tmp_path / "policy"
+    shutil.copytree(run / "policy", exp)
+    (exp / "params.npz").write_bytes(b"not a zip")
+    with pytest.raises(ck.CheckpointError, match="corrupt"):
+        ck.load_policy(exp)
+    with pytest.raises(ck.CheckpointError, match="does not exist"):
+        ck.load_policy(tmp_path / "no_policy")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--timesteps", "-5"], "--timesteps must be a positive integer"),
+        (["--num-envs", "33"], "not divisible by the 2 devices"),
+        (["--preset", "nope"], "invalid choice: 'nope'"),
+        (["--eta", "-1"], "WaypointParams.eta"),
+    ],
+)
+def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    out = tmp_path / "run"
+    with pytest.raises(SystemExit) as e:
+        train_cli.main([*args, "--out", str(out)])
+    assert e.value.code != 0
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_output_dir_holding_another_run(smoke_run, tmp_path, capsys):
+    run, _, _ = smoke_run
+    before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
+    with pytest.raises(SystemExit) as e:
+        train_cli.main(["--preset", "smoke", "--out", str(run)])
+    assert e.value.code != 0
+    assert "already holds another training run" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == before
+    with pytest.raises(RunError, match="no run.json"):
+        validate_run_dir(tmp_path, resume=True)
+
+
+def test_bad_input_subprocess_exit_status(tmp_path):
+    out = tmp_path / "run"
+    p = _run_train(["--preset", "smoke", "--timesteps", "-1", "--out", str(out)], timeout=120)
+    assert p.returncode == 2
+    assert "--timesteps must be a positive integer" in p.stderr
+    assert not out.exists()
+
+
+def test_shipped_policy_loads_and_is_jittable():
+    if not (ck.SHIPPED_POLICY_DIR / "policy.json").is_file():
+        pytest.skip("no shipped policy in this checkout")
+    import jaxsat
+
+    pol = jaxsat.load_policy()
+    obs = jnp.zeros((4, 6), jnp.float64)
+    a = jax.jit(pol)(obs)
+    assert a.shape == (4, 3) and a.dtype == jnp.float32
+    # far from the goal along +x the policy must thrust towards it (-x)
+    far = jnp.array([[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    assert float(pol(far)[0, 0]) < -0.5
