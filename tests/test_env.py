@@ -34,7 +34,7 @@ def _spec_reward(prev, new, goal, p=P):
     e = np.linalg.norm(new[:3] - goal)
     e_prev = np.linalg.norm(prev[:3] - goal)
     v = new[3:]
-    fast = np.linalg.norm(v) > p.eta * p.sigma * e
+    fast = np.linalg.norm(v) > min(p.eta * p.sigma * e, p.speed_cap)
     r = p.alpha / (e + 1) + p.beta * (e_prev - e) - p.nu * np.abs(v).sum() * fast
     return r + p.success_bonus * (e < p.success_radius) - p.step_cost
 
@@ -55,12 +55,23 @@ def test_observation_and_reset_velocity(waypoint_env):
     assert s.obs.dtype == jnp.float32
 
 
-@pytest.mark.parametrize("fast", [False, True], ids=["slow-no-penalty", "fast-penalised"])
-def test_reward_both_speed_branches(waypoint_env, env_fns, fast):
+@pytest.mark.parametrize(
+    "case", ["slow-no-penalty", "fast-penalised", "capped-penalised", "under-cap"]
+)
+def test_reward_both_speed_branches(waypoint_env, env_fns, case):
     _, step = env_fns
-    start, goal = np.array([300.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.0])
-    # eta*sigma*|e| ~ 0.1*0.308*300 ~ 9.2 m/s: 2 m/s is below the limit, 15 m/s above.
-    vel = np.array([-15.0, 3.0, -1.0]) if fast else np.array([-2.0, 0.5, 0.0])
+    far = case in ("capped-penalised", "under-cap")
+    start, goal = np.array([1000.0 if far else 200.0, 0.0, 0.0]), np.zeros(3)
+    # eta*sigma*|e| ~ 0.115*0.308*200 ~ 7 m/s: 2 m/s is below the limit, 15 m/s above. At
+    # 1000 m the distance limit is ~35 m/s and the 8 m/s cap decides: 9 m/s is penalised.
+    vel = {
+        "slow-no-penalty": [-2.0, 0.5, 0.0],
+        "fast-penalised": [-15.0, 3.0, -1.0],
+        "capped-penalised": [-9.0, 0.0, 0.0],
+        "under-cap": [-6.0, 0.0, 0.0],
+    }[case]
+    vel = np.array(vel)
+    fast = case in ("fast-penalised", "capped-penalised")
     s = _state_at(waypoint_env, start, goal, vel)
     u = np.array([0.3, -2.0, 0.7])  # the -2 is clipped to -1
     s2 = step(s, jnp.asarray(u, jnp.float32))
@@ -69,8 +80,9 @@ def test_reward_both_speed_branches(waypoint_env, env_fns, fast):
         np.asarray(s2.pipeline_state.plant.rel[0]), x_new, rtol=2e-6, atol=1e-4
     )
     ref = _spec_reward(np.r_[start, vel], x_new, goal)
-    penalised = np.linalg.norm(x_new[3:]) > P.eta * P.sigma * np.linalg.norm(x_new[:3] - goal)
-    assert penalised == fast
+    limit = min(P.eta * P.sigma * np.linalg.norm(x_new[:3] - goal), P.speed_cap)
+    assert (np.linalg.norm(x_new[3:]) > limit) == fast
+    assert (P.eta * P.sigma * np.linalg.norm(x_new[:3] - goal) > P.speed_cap) == far
     np.testing.assert_allclose(float(s2.reward), ref, rtol=1e-4, atol=1e-7)
     np.testing.assert_allclose(
         np.asarray(s2.obs), np.r_[(x_new[:3] - goal) / 1000, x_new[3:]], rtol=1e-5, atol=1e-6
@@ -182,7 +194,9 @@ def test_invalid_radius_params(field, value):
         WaypointParams(**{field: value})
 
 
-@pytest.mark.parametrize("field", ["alpha", "beta", "nu", "eta", "sigma", "success_bonus"])
+@pytest.mark.parametrize(
+    "field", ["alpha", "beta", "nu", "eta", "sigma", "success_bonus", "speed_cap"]
+)
 def test_invalid_reward_params(field):
     with pytest.raises(ValueError, match=field):
         WaypointParams(**{field: -1.0})

@@ -2,13 +2,17 @@
 
 Observation O = ((dr - dr_g) / 1000, dv)  (6,), float32
 Action      u in [-1, 1]^3 (clipped), thrust = u * f_c  N per axis
-Reward      alpha / (|e| + 1) + beta (|e_prev| - |e|) - nu |dv|_1 * 1{|dv| > eta sigma |e|}
-            + success_bonus * 1{success} - step_cost,   e = dr - dr_g
+Reward      alpha / (|e| + 1) + beta (|e_prev| - |e|) - nu |dv|_1 * 1{|dv| > v_lim}
+            + success_bonus * 1{success} - step_cost,   e = dr - dr_g,
+            v_lim = min(eta sigma |e|, speed_cap)
 Termination success |e| < success_radius; out of bounds (any |dr_k| > position_bound);
             time >= max_time is a truncation (info['time_limit'] = 1), not a failure terminal.
 
-The success bonus and the step cost are additions to the paper's reward: without one a policy
-can hover just outside the success sphere forever (the parking trap, SPEC section 4).
+The success bonus, the step cost and the speed cap are additions to the paper's reward. Without
+a bonus or cost a policy can hover just outside the success sphere forever (the parking trap,
+SPEC section 4). Without a cap the speed limit eta sigma |e| grows with distance, and a policy
+calibrated to the paper's mean episode time rides it to ~13 m/s on 600 m legs where the paper's
+agent peaks near 7 m/s; speed_cap = inf restores the paper's reward exactly.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ class WaypointParams:
     nu: float = 1e-2  # speed-penalty weight, s/m
     sigma: float = 0.308  # speed-limit slope, 1/s
     eta: float = 0.115  # speed-limit factor (not in the paper; calibrated, see docs/training.md)
+    speed_cap: float = 8.0  # m/s, upper bound of the speed limit (addition; inf: the paper's)
     success_bonus: float = 0.1  # terminal reward on success (addition to the paper's reward)
     step_cost: float = 0.0  # per-step cost (alternative remedy for the parking trap)
     success_radius: float = 10.0  # m (15 m in the LINCS experiments)
@@ -57,6 +62,8 @@ class WaypointParams:
             check_positive(o, f, getattr(self, f))
         for f in ("alpha", "beta", "nu", "eta", "success_bonus", "step_cost"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
+        if not (isinstance(self.speed_cap, (int, float)) and self.speed_cap > 0):
+            raise ValueError(f"{o}.speed_cap must be a number in (0, inf], got {self.speed_cap!r}")
         check_positive(o, "sample_half_width", self.sample_half_width)
         check_positive(o, "obs_position_scale", self.obs_position_scale)
         scale = check_vector(o, "start_scale", self.start_scale, (3,))
@@ -190,7 +197,7 @@ class WaypointEnv(Env):
         err_prev = jnp.linalg.norm(prev[:3] - es.goal)
         err = jnp.linalg.norm(rel[:3] - es.goal)
         speed = jnp.linalg.norm(rel[3:])
-        fast = speed > p.eta * p.sigma * err
+        fast = speed > jnp.minimum(p.eta * p.sigma * err, p.speed_cap)
         success = err < p.success_radius
         oob = jnp.any(jnp.abs(rel[:3]) > p.position_bound)
         timeout = (t >= p.max_time - 1e-6 * p.dt) & ~success & ~oob
