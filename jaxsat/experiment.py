@@ -63,6 +63,18 @@ class RunConfig:
                 raise ValueError(f"RunConfig.{f} must be a finite number > 0, got {v!r}")
 
 
+def _sim_timing():
+    from jaxsat.plants.timing import Timing
+
+    return Timing(substep=0.1, period=1.0, jitter=0.1, latency=0.1)
+
+
+#: LINCS SIM control timing used by the "sim" and "cps" scenarios: the plant integrates at
+#: 0.1 s, the policy is queried every 1 s +- 0.1 s (uniform) and its action takes effect 0.1 s
+#: after the observation. The paper gives no numbers; these are assumptions (docs/sim_plant.md).
+SIM_TIMING = _sim_timing()
+
+
 def make_plant(scenario: Scenario, **overrides) -> Plant:
     """The plant a scenario names, with its defaults (keyword overrides go to its constructor)."""
     if scenario.plant == "cw":
@@ -72,12 +84,12 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
     if scenario.plant == "sim":
         from jaxsat.plants.j2 import J2Plant
 
-        return J2Plant(**overrides)
+        return J2Plant(**({"timing": SIM_TIMING} | overrides))
     if scenario.plant == "cps":
         from jaxsat.plants.cps import CPSPlant
         from jaxsat.plants.j2 import J2Plant
 
-        inner = overrides.pop("inner", None) or J2Plant()
+        inner = overrides.pop("inner", None) or J2Plant(timing=SIM_TIMING)
         emulated = tuple(bool(a.emulated) for a in scenario.agents)
         return CPSPlant(inner=inner, emulated=overrides.pop("emulated", emulated), **overrides)
     raise ValueError(f"unknown plant {scenario.plant!r}")
