@@ -221,7 +221,8 @@ def solve_relaxed_qp(
     u = piece_solve(G, h, u_nom, gamma, mask, box, bmask)
     # Safeguard (only matters if iters was too small to converge): never return a point worse
     # than the last iterate, which the exact line searches make monotonically decreasing in F.
-    worse = qp_objective(*args, sg(u), sbox) > qp_objective(*args, u_it, sbox)
+    f_it = qp_objective(*args, u_it, sbox)
+    worse = qp_objective(*args, sg(u), sbox) > f_it + 1e-9 * (1.0 + f_it)
     return jnp.where(worse, u_it, u)
 
 
