@@ -1,0 +1,191 @@
+"""Gymnasium adapters over the jitted WaypointEnv, for RL libraries outside the JAX ecosystem.
+
+    env = WaypointGymEnv()                       # gymnasium.Env, one environment
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+    venv = WaypointVectorEnv(num_envs=1024)      # gymnasium.vector.VectorEnv, one jitted batch
+    obs, info = venv.reset(seed=0)               # obs (1024, 6) float32
+    obs, rew, term, trunc, info = venv.step(actions)   # actions (1024, 3) in [-1, 1]
+
+Observation (6,) float32 ((dr - dr_g)/1000, dv), action (3,) in [-1, 1] (thrust / f_c), reward
+and termination of SPEC section 4 (``jaxsat.envs.WaypointEnv``): ``terminated`` on success or
+out of bounds, ``truncated`` at the time limit. ``reset(options={"start": (3,), "goal": (3,)})``
+starts a chosen episode (velocity 0). Keys come from the gymnasium seed (``np_random``), so a
+seeded reset is reproducible. The vector env resets finished environments in the same step
+(``AutoresetMode.SAME_STEP``): the returned observation is the new episode's first one and the
+last observation of the finished episode is in ``info["final_obs"]`` (mask ``info["_final_obs"]``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
+
+__all__ = ["WaypointGymEnv", "WaypointVectorEnv", "observation_space"]
+
+_ACT_SPACE = spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+
+def observation_space(p: WaypointParams) -> spaces.Box:
+    """Bounds with a factor-2 margin: speed <= sqrt(3) f_c / m * max_time (full thrust for a
+    whole episode); |dr - dr_g| <= position bound + one step at that speed + the goal extent."""
+    v = 2.0 * np.sqrt(3.0) * p.f_c / p.mass * p.max_time
+    reach = max(p.start_scale) * p.sample_half_width
+    r = 2.0 * (p.position_bound + v * p.dt + reach) / p.obs_position_scale
+    hi = np.array([r, r, r, v, v, v], np.float32)
+    return spaces.Box(-hi, hi, (6,), np.float32)
+
+
+def _episode_info(state) -> dict[str, np.ndarray]:
+    es = state.pipeline_state
+    return {
+        "success": np.asarray(state.metrics["success"] > 0),
+        "out_of_bounds": np.asarray(state.info["out_of_bounds"] > 0),
+        "time_s": np.asarray(es.t, np.float64),
+        "distance_m": np.asarray(es.distance, np.float64),
+        "delta_v": np.asarray(es.delta_v, np.float64),
+    }
+
+
+def _check_action(action, shape) -> np.ndarray:
+    a = np.asarray(action, np.float32)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _task_options(options, dtype) -> tuple[np.ndarray, np.ndarray] | None:
+    if not options:
+        return None
+    bad = set(options) - {"start", "goal"}
+    if bad or set(options) != {"start", "goal"}:
+        raise ValueError(
+            "reset options must be {'start': (3,), 'goal': (3,)} in m, got keys "
+            f"{sorted(options)}"
+        )
+    out = []
+    for k in ("start", "goal"):
+        v = np.asarray(options[k], dtype)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"reset option {k!r} must be 3 finite numbers (m), got {options[k]!r}")
+        out.append(v)
+    return out[0], out[1]
+
+
+class WaypointGymEnv(gymnasium.Env):
+    """One WaypointEnv (any single-agent plant) as a ``gymnasium.Env``; reset/step are jitted."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, params: WaypointParams | None = None, plant=None):
+        self.env = WaypointEnv(params, plant)
+        self.observation_space = observation_space(self.env.params)
+        self.action_space = _ACT_SPACE
+        self._reset = jax.jit(self.env.reset)
+        self._reset_to = jax.jit(self.env.reset_to)
+        self._step = jax.jit(self.env.step)
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
+        task = _task_options(options, self.env.params.dtype)
+        self._state = self._reset(key) if task is None else self._reset_to(*task, key)
+        info = {k: v.item() for k, v in _episode_info(self._state).items()}
+        return np.asarray(self._state.obs, np.float32), info
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("WaypointGymEnv.step called before reset")
+        s = self._state = self._step(self._state, jnp.asarray(_check_action(action, (3,))))
+        truncated = bool(s.info["time_limit"] > 0)
+        terminated = bool(s.done > 0) and not truncated
+        info = {k: v.item() for k, v in _episode_info(s).items()}
+        return np.asarray(s.obs, np.float32), float(s.reward), terminated, truncated, info
+
+
+class WaypointVectorEnv(VectorEnv):
+    """num_envs WaypointEnvs in one jitted, vmapped step, same-step auto-reset to fresh episodes."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, params: WaypointParams | None = None, plant=None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"WaypointVectorEnv.num_envs must be an int >= 1, got {num_envs!r}")
+        self.env = env = WaypointEnv(params, plant)
+        self.num_envs = num_envs
+        self.single_observation_space = observation_space(env.params)
+        self.single_action_space = _ACT_SPACE
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(_ACT_SPACE, num_envs)
+        self.render_mode = None
+        vreset = jax.vmap(env.reset)
+
+        def reset(key):
+            return vreset(jax.random.split(key, num_envs))
+
+        def step(state, action, key):
+            s = jax.vmap(env.step)(state, action)
+            fresh = reset(key)
+            done = s.done > 0
+
+            def pick(new, old):
+                d = jnp.reshape(done, done.shape + (1,) * (old.ndim - 1))
+                return jnp.where(d, new, old)
+
+            return s, jax.tree.map(pick, fresh, s)
+
+        self._reset = jax.jit(reset)
+        self._reset_to = jax.jit(jax.vmap(env.reset_to))
+        self._step = jax.jit(step)
+        self._state = None
+        self._key = None
+
+    def _next_key(self):
+        self._key, k = jax.random.split(self._key)
+        return k
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset every env; options {"start": (N,3), "goal": (N,3)} choose the episodes."""
+        super().reset(seed=seed)
+        self._key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
+        if options:
+            bad = set(options) ^ {"start", "goal"}
+            if bad:
+                raise ValueError(f"reset options must be start and goal (N, 3), got {options}")
+            start = np.asarray(options["start"], self.env.params.dtype)
+            goal = np.asarray(options["goal"], self.env.params.dtype)
+            if start.shape != (self.num_envs, 3) or goal.shape != (self.num_envs, 3):
+                raise ValueError(
+                    f"reset options start and goal must have shape ({self.num_envs}, 3), got "
+                    f"{start.shape} and {goal.shape}"
+                )
+            keys = jax.random.split(self._next_key(), self.num_envs)
+            self._state = self._reset_to(start, goal, keys)
+        else:
+            self._state = self._reset(self._next_key())
+        return np.asarray(self._state.obs, np.float32), _episode_info(self._state)
+
+    def step(self, actions):
+        if self._state is None:
+            raise RuntimeError("WaypointVectorEnv.step called before reset")
+        a = jnp.asarray(_check_action(actions, (self.num_envs, 3)))
+        s, self._state = self._step(self._state, a, self._next_key())
+        done = np.asarray(s.done > 0)
+        truncated = np.asarray(s.info["time_limit"] > 0)
+        terminated = done & ~truncated
+        info = _episode_info(s)
+        info["final_obs"] = np.asarray(s.obs, np.float32)
+        info["_final_obs"] = done
+        obs = np.asarray(self._state.obs, np.float32)
+        return obs, np.asarray(s.reward, np.float32), terminated, truncated, info
