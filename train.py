@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--eta", type=float, default=None, help="speed-limit factor")
     g.add_argument("--success-bonus", type=float, default=None, help="terminal success reward")
     g.add_argument("--step-cost", type=float, default=None, help="per-step cost")
+    g.add_argument(
+        "--speed-cap",
+        type=float,
+        default=None,
+        help="upper bound of the reward's speed limit, m/s (inf: the paper's reward)",
+    )
     return p
 
 
@@ -181,7 +187,12 @@ def main(argv=None) -> int:
         and not (export_dir / "policy.json").is_file()
     ):
         _fail(parser, f"--export {export_dir} holds files that are not an exported policy")
-    env_over = {"eta": args.eta, "success_bonus": args.success_bonus, "step_cost": args.step_cost}
+    env_over = {
+        "eta": args.eta,
+        "success_bonus": args.success_bonus,
+        "step_cost": args.step_cost,
+        "speed_cap": args.speed_cap,
+    }
     env_over = {k: v for k, v in env_over.items() if v is not None}
     if env_over and args.resume is not None:
         _fail(parser, "environment overrides cannot change a resumed run")
@@ -213,7 +224,7 @@ def main(argv=None) -> int:
         final_eps = 64 if args.preset == "smoke" else 2000
     final = {}
     if final_eps > 0:
-        from jaxsat.baseline import run_baseline
+        from jaxsat.baseline import exp1_legs, run_baseline
 
         policy = ck.policy_from_params(res.params, res.network_config)
         env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
@@ -225,6 +236,12 @@ def main(argv=None) -> int:
             f"success {100 * final['success_rate']:.2f}%, {final['time_per_m']:.3f} s/m, "
             f"path ratio {final['path_ratio']:.3f}, "
             f"mean time {final['time_s_mean']:.1f} s ({time.time() - te:.1f} s)"
+        )
+        tour = exp1_legs(policy, env_params)
+        final["exp1_legs"] = tour
+        print(
+            f"Exp-1 legs: {tour['targets_reached']}/{len(tour['legs'])} targets, "
+            f"{tour['time_s']:.0f} s, peak speed {tour['peak_speed']:.2f} m/s"
         )
     meta = {
         "command": "python " + shlex.join([Path(sys.argv[0]).name] + list(sys.argv[1:]))

@@ -9,7 +9,11 @@ disabled (cold compile, as a first run on a new machine), then reads its metrics
 - steady steps/s: median of brax's training/sps over the epochs after the first
 - time to >= 99.5% eval success (wall, compile included) and the step it happened at
 
+It also times `train.py --preset smoke` (the pipeline check the tests run) over
+--smoke-repeats fresh cold processes: median process wall and CPU seconds.
+
 Usage: python benchmarks/train_throughput.py [--timesteps N] [--devices 2 1] [--seeds 0]
+       [--smoke-repeats 3]
 The machine may be shared: timings are lower bounds on what it can do; say so with them.
 """
 
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -62,15 +67,39 @@ def run_one(devices: int, seed: int, timesteps: int | None, out: Path) -> dict:
     }
 
 
+def run_smoke(out: Path) -> dict:
+    """One cold `train.py --preset smoke` process: wall and CPU seconds."""
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    env["JAX_COMPILATION_CACHE_DIR"] = ""
+    cmd = [sys.executable, str(ROOT / "train.py"), "--preset", "smoke", "--out", str(out)]
+    cmd += ["--final-episodes", "0"]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+    wall = time.time() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode:
+        raise RuntimeError(f"train.py --preset smoke failed:\n{p.stderr[-2000:]}")
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    recs = [json.loads(ln) for ln in (out / "metrics.jsonl").read_text().splitlines()]
+    return {"process_wall_s": wall, "cpu_s": cpu, "train_wall_s": recs[-1]["wall_s"]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--timesteps", type=int, default=None, help="default: the preset's")
     ap.add_argument("--devices", type=int, nargs="+", default=[2])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--smoke-repeats", type=int, default=3, help="0 skips the smoke timing")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     rows = []
+    smoke = []
     with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.smoke_repeats):
+            smoke.append(run_smoke(Path(tmp) / f"smoke{i}"))
+            print(json.dumps({"smoke": smoke[-1]}), flush=True)
         for d in args.devices:
             for s in args.seeds:
                 rows.append(run_one(d, s, args.timesteps, Path(tmp) / f"d{d}-s{s}"))
@@ -79,16 +108,34 @@ def main() -> None:
     def fmt(v, nd=1):
         return "-" if v is None else f"{v:.{nd}f}"
 
-    hdr = ("devices", "seed", "steps", "steady k steps/s", "compile s (est)", "first eval s",
-           "to 99.5% s", "step at 99.5%", "train wall s")
+    hdr = (
+        "devices",
+        "seed",
+        "steps",
+        "steady k steps/s",
+        "compile s (est)",
+        "first eval s",
+        "to 99.5% s",
+        "step at 99.5%",
+        "train wall s",
+    )
     print("\n" + " | ".join(hdr))
     for r in rows:
-        print(" | ".join([
-            str(r["devices"]), str(r["seed"]), f"{r['steps']:,}",
-            fmt(r["steady_sps"] and r["steady_sps"] / 1e3), fmt(r["compile_s_est"]),
-            fmt(r["first_eval_s"]), fmt(r["time_to_995_s"]),
-            f"{r['step_to_995']:,}" if r["step_to_995"] else "-", fmt(r["train_wall_s"]),
-        ]))
+        print(
+            " | ".join(
+                [
+                    str(r["devices"]),
+                    str(r["seed"]),
+                    f"{r['steps']:,}",
+                    fmt(r["steady_sps"] and r["steady_sps"] / 1e3),
+                    fmt(r["compile_s_est"]),
+                    fmt(r["first_eval_s"]),
+                    fmt(r["time_to_995_s"]),
+                    f"{r['step_to_995']:,}" if r["step_to_995"] else "-",
+                    fmt(r["train_wall_s"]),
+                ]
+            )
+        )
     by_dev = {}
     for r in rows:
         if r["steady_sps"]:
@@ -98,8 +145,17 @@ def main() -> None:
         for d, v in sorted(by_dev.items()):
             ratio = statistics.median(v) / statistics.median(by_dev[base])
             print(f"steady steps/s ratio {d} vs {base} devices: {ratio:.2f}x")
+    if smoke:
+        med = {k: statistics.median(r[k] for r in smoke) for k in smoke[0]}
+        print(
+            f"\nsmoke preset, {len(smoke)} cold processes (median): process wall "
+            f"{med['process_wall_s']:.1f} s, CPU {med['cpu_s']:.1f} s, training wall "
+            f"{med['train_wall_s']:.1f} s (min/max process wall "
+            f"{min(r['process_wall_s'] for r in smoke):.1f}/"
+            f"{max(r['process_wall_s'] for r in smoke):.1f} s)"
+        )
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2))
+        args.json.write_text(json.dumps({"paper": rows, "smoke": smoke}, indent=2))
 
 
 if __name__ == "__main__":

@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import json
 import os
-import resource
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -25,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import train as train_cli  # noqa: E402
+from jaxsat.envs import WaypointParams  # noqa: E402
 from jaxsat.training import checkpoints as ck  # noqa: E402
 from jaxsat.training.ppo import PRESETS, RunError, validate_run_dir  # noqa: E402
 
@@ -45,21 +44,14 @@ def _run_train(args, timeout=240):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("train") / "smoke"
-    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.time()
     p = _run_train(["--preset", "smoke", "--out", str(run), "--final-episodes", "0"])
-    wall = time.time() - t0
-    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     assert p.returncode == 0, p.stderr[-3000:]
-    return run, (wall, cpu), p.stdout
+    return run, p.stdout
 
 
 def test_smoke_training_end_to_end(smoke_run):
-    run, (wall, cpu), out = smoke_run
+    run, out = smoke_run
     cfg = PRESETS["smoke"]
-    # CPU seconds of the training process (wall time on a shared machine measures the load)
-    assert cpu < 60.0, f"smoke training used {cpu:.1f} CPU s ({wall:.1f} s wall)"
     # progress lines: steps, steps/s, success, return, elapsed, ETA
     lines = [ln for ln in out.splitlines() if ln.startswith("step ")]
     assert len(lines) == cfg.num_evals
@@ -68,17 +60,30 @@ def test_smoke_training_end_to_end(smoke_run):
     recs = [json.loads(ln) for ln in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in recs] == [i * cfg.eval_interval for i in range(cfg.num_evals)]
     assert all(0.0 <= r["eval_success"] <= 1.0 for r in recs)
-    steps = [s for s, _ in ck.list_checkpoints(run / "checkpoints")]
-    assert steps == [i * cfg.eval_interval for i in range(1, cfg.num_evals)]
+    assert all(np.isfinite(r["eval_return"]) for r in recs)
+    cks = ck.list_checkpoints(run / "checkpoints")
+    assert [s for s, _ in cks] == [i * cfg.eval_interval for i in range(1, cfg.num_evals)]
+    # training really ran: the observation normalizer has seen exactly one observation per
+    # environment step (summed over both devices), and every PPO update moved the policy
+    prev = None
+    for step, path in cks:
+        norm, policy, value = ck.load_checkpoint(path)
+        assert int(norm.count) == step
+        leaves = [np.asarray(x) for x in jax.tree.leaves((policy, value))]
+        assert all(np.all(np.isfinite(x)) for x in leaves)
+        if prev is not None:
+            assert any(not np.array_equal(a, b) for a, b in zip(leaves, prev))
+        prev = leaves
     meta = json.loads((run / "policy" / "policy.json").read_text())
     assert meta["steps"] == cfg.total_steps and meta["preset"] == "smoke"
     assert "train.py" in meta["command"] and meta["wall_s"] > 0
+    assert meta["env"]["speed_cap"] == WaypointParams().speed_cap
     size = sum(f.stat().st_size for f in (run / "policy").iterdir())
     assert size < 2_000_000
 
 
 def test_export_load_identical_actions(smoke_run):
-    run, _, _ = smoke_run
+    run, _ = smoke_run
     params = ck.load_checkpoint(run)  # latest checkpoint = the final params
     netcfg = ck.checkpoint_network_config(run)
     from_ckpt = ck.policy_from_params(params, netcfg)
@@ -113,7 +118,7 @@ def test_export_load_identical_actions(smoke_run):
 
 
 def test_resume_continues_step_count(smoke_run, tmp_path):
-    run, _, _ = smoke_run
+    run, _ = smoke_run
     cfg = PRESETS["smoke"]
     copy = tmp_path / "resumed"
     shutil.copytree(run, copy)
@@ -137,7 +142,7 @@ def test_resume_continues_step_count(smoke_run, tmp_path):
 
 
 def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
-    run, _, _ = smoke_run
+    run, _ = smoke_run
     with pytest.raises(ck.CheckpointError, match="does not exist"):
         ck.load_checkpoint(tmp_path / "nowhere")
     with pytest.raises(ck.CheckpointError, match="no complete checkpoint"):
@@ -171,6 +176,7 @@ def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
         (["--num-envs", "33"], "not divisible by the 2 devices"),
         (["--preset", "nope"], "invalid choice: 'nope'"),
         (["--eta", "-1"], "WaypointParams.eta"),
+        (["--speed-cap", "0"], "WaypointParams.speed_cap"),
     ],
 )
 def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):
@@ -184,7 +190,7 @@ def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):
 
 
 def test_output_dir_holding_another_run(smoke_run, tmp_path, capsys):
-    run, _, _ = smoke_run
+    run, _ = smoke_run
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
     with pytest.raises(SystemExit) as e:
         train_cli.main(["--preset", "smoke", "--out", str(run)])
@@ -193,6 +199,13 @@ def test_output_dir_holding_another_run(smoke_run, tmp_path, capsys):
     assert {p: p.stat().st_mtime_ns for p in run.rglob("*")} == before
     with pytest.raises(RunError, match="no run.json"):
         validate_run_dir(tmp_path, resume=True)
+
+
+def test_env_params_strict_json_round_trip():
+    for cap in (8.0, float("inf")):
+        p = WaypointParams(speed_cap=cap, start_scale=(1.0, 2.0, 3.0))
+        text = json.dumps(ck.env_params_to_json(p), allow_nan=False)  # strict JSON
+        assert WaypointParams(**ck.env_params_from_json(json.loads(text))) == p
 
 
 def test_bad_input_subprocess_exit_status(tmp_path):

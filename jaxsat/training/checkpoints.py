@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import math
 import re
 import shutil
 from pathlib import Path
@@ -56,15 +57,30 @@ class CheckpointError(ValueError):
 # --- configuration helpers -----------------------------------------------------------------
 
 
+def _to_json_value(v):
+    if isinstance(v, tuple):
+        return list(v)
+    if isinstance(v, float) and math.isinf(v):
+        return "inf" if v > 0 else "-inf"  # strict JSON has no Infinity
+    return v
+
+
+def _from_json_value(v):
+    if isinstance(v, list):
+        return tuple(v)
+    if v in ("inf", "-inf"):
+        return float(v)
+    return v
+
+
 def env_params_to_json(params) -> dict:
-    """WaypointParams -> JSON-able dict."""
-    d = dataclasses.asdict(params)
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+    """WaypointParams -> strict-JSON dict (tuples as lists, infinities as "inf")."""
+    return {k: _to_json_value(v) for k, v in dataclasses.asdict(params).items()}
 
 
 def env_params_from_json(d: dict) -> dict:
-    """JSON dict -> WaypointParams keyword arguments."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+    """JSON dict -> WaypointParams keyword arguments (inverse of env_params_to_json)."""
+    return {k: _from_json_value(v) for k, v in d.items()}
 
 
 def network_factory(network_config: dict):
