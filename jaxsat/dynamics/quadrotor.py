@@ -9,8 +9,9 @@ quadrotor tracks it, and its measured state is scaled back. Each piece is a sepa
 - tracking controller: ``hermite_reference`` (the commanded space trajectory between two
   plant steps) and ``tracking_command`` (PD plus feed-forward)
 - disturbances: ``ou_step`` (Ornstein-Uhlenbeck gust acceleration, exact discretization)
-- motion capture and velocity estimation: ``mocap_push``, ``mocap_estimate`` (ring buffer of
-  noisy samples; latency = buffer offset; velocity = backward difference over a window)
+- motion capture and velocity estimation: ``mocap_push``, ``mocap_estimate`` (history of
+  noisy samples, newest first; latency = sample age; velocity = backward difference over a
+  window)
 - lab safety filter: ``lab_safety_filter`` (walls, quad-quad distance, per-axis acceleration)
 
 Lab frame L: x_L along the lab's long axis, y_L along its short axis, z_L up; the lab volume is
@@ -342,17 +343,18 @@ def ou_step(w, sigma, tau, h, xi):
 
 
 def mocap_push(buf, sample):
-    """Ring buffer, newest first: buf (A, L, k), sample (A, k) -> buf with sample at [:, 0]."""
+    """Capture history, newest first: buf (A, L, k), sample (A, k) -> buf, sample at [:, 0]."""
     return jnp.concatenate([sample[:, None], buf[:, :-1]], axis=1)
 
 
-def mocap_estimate(buf, delay: int, window: int, h: float):
-    """Latest available position buf[:, delay] and backward-difference velocity -> (A,3), (A,3).
+def mocap_estimate(buf, delay: int, window: int, h):
+    """Latest available position (age delay) and backward-difference velocity -> (A,3), (A,3).
 
-    delay and window in samples (static ints); h the sample period, s.
+    buf (A, L, >=3) newest first, positions in [..., :3]; delay and window in samples (static
+    ints, delay + window < L); h the sample period, s.
     """
-    p = buf[:, delay]
-    v = (p - buf[:, delay + window]) / (window * h)
+    p = buf[:, delay, :3]
+    v = (p - buf[:, delay + window, :3]) / (window * h)
     return p, v
 
 

@@ -63,7 +63,8 @@ class CPSState:
     inner: Any  # the inner (space) plant's state
     quad: jax.Array  # (A, 3 lab axes, 3 [p, v, a]) true quadrotor state, m, m/s, m/s^2
     gust: jax.Array  # (A, 3) OU gust acceleration, m/s^2
-    buf: jax.Array  # (A, L, 6) capture history, newest first: noisy position, true velocity
+    buf: jax.Array  # (A, Lc, 6) newest captures (noisy position, true velocity), newest first
+    hist: jax.Array  # (A, Lf, 6) the same stream, long enough for the fed-back velocity
     meas: jax.Array  # (A, 6) last measured state scaled to the Hill frame, m, m/s
     filter_frac: jax.Array  # (A,) fraction of the last step's substeps the lab filter acted
 
@@ -158,7 +159,13 @@ class CPSPlant(Plant):
 
     @property
     def buffer_len(self) -> int:
-        return self.delay + max(self.ctrl_window, self.feedback_window) + 1
+        """Captures kept for the lab controller (updated every lab sample)."""
+        return self.delay + self.ctrl_window + 1
+
+    @property
+    def history_len(self) -> int:
+        """Captures kept for the fed-back state (updated once per plant step)."""
+        return self.delay + self.feedback_window + 1
 
     # helpers -------------------------------------------------------------------------------
     def _mask(self, A: int) -> jax.Array:
@@ -179,16 +186,11 @@ class CPSPlant(Plant):
         return lab_to_space(lab, fr.matrix, np.asarray(fr.origin, float), fr.scale)
 
     def _measure(self, buf, window, h):
-        """Measured lab state (A, 6) from the capture buffer (samples h s apart)."""
-        p, v = mocap_estimate(buf[..., :3], self.delay, window, h)
+        """Measured lab state (A, 6) from a capture history, newest first, samples h s apart."""
+        p, v = mocap_estimate(buf, self.delay, window, h)
         if self.velocity_source == "ideal":
             v = buf[:, self.delay, 3:]
         return jnp.concatenate([p, v], axis=-1)
-
-    def _push(self, buf, x, xi):
-        """Capture the true quad state x (A, 3, 3): noisy position, true velocity."""
-        z = x[..., 0] + self.mocap.noise_std * xi
-        return mocap_push(buf, jnp.concatenate([z, x[..., 1]], axis=-1))
 
     # Plant interface -----------------------------------------------------------------------
     def init(self, rel0, key):
@@ -205,18 +207,19 @@ class CPSPlant(Plant):
         quad = jnp.stack([lab[:, :3], lab[:, 3:], jnp.zeros_like(lab[:, :3])], axis=-1)
         gust = jnp.asarray(self.gust.sigma, dtype) * jax.random.normal(k_gust, (A, 3), dtype)
         # constant-velocity history, newest first, so the first estimates are consistent
-        L = self.buffer_len
+        L = max(self.buffer_len, self.history_len)
         ages = jnp.arange(L, dtype=dtype) * self.h
         pos = lab[:, None, :3] - ages[None, :, None] * lab[:, None, 3:]
         pos = pos + self.mocap.noise_std * jax.random.normal(k_cap, pos.shape, dtype)
         vel = jnp.broadcast_to(lab[:, None, 3:], pos.shape)
-        buf = jnp.concatenate([pos, vel], axis=-1)
-        meas = self._to_space(self._measure(buf, self.feedback_window, self.h))
+        hist = jnp.concatenate([pos, vel], axis=-1)
+        meas = self._to_space(self._measure(hist, self.feedback_window, self.h))
         return CPSState(
             inner=inner,
             quad=quad,
             gust=gust,
-            buf=buf,
+            buf=hist[:, : self.buffer_len],
+            hist=hist[:, : self.history_len],
             meas=meas,
             filter_frac=jnp.zeros((A,), dtype),
         )
@@ -253,10 +256,7 @@ class CPSPlant(Plant):
 
         def body(carry, inp):
             x, w, buf, nint = carry
-            k, xi_g, xi_m = inp
-            t0 = k.astype(dtype) * h
-            pr0, vr0 = hermite_reference(P0, V0, P1, V1, T, t0)
-            pr1, vr1 = hermite_reference(P0, V0, P1, V1, T, t0 + h)
+            pr0, vr0, pr1, vr1, xi_g, xi_m = inp
             a_ff = (vr1 - vr0) / h
             if self.ideal_tracking:
                 x_new = jnp.stack([pr1, vr1, a_ff], axis=-1)
@@ -273,19 +273,36 @@ class CPSPlant(Plant):
                 u = clip_acceleration(u, qp.accel_h_max, qp.accel_z_max)
                 x_new = quad_step(x, u, w, Ad, Bd)
             w_new = ou_step(w, sigma, self.gust.tau, h, xi_g)
-            buf = self._push(buf, x_new, xi_m)
-            out = jnp.concatenate([x_new[..., 0], x_new[..., 1]], axis=-1) if trace else None
-            return (x_new, w_new, buf, nint + inter.astype(dtype)), out
+            sample = jnp.concatenate(
+                [x_new[..., 0] + self.mocap.noise_std * xi_m, x_new[..., 1]], -1
+            )
+            buf = mocap_push(buf, sample)
+            lab = jnp.concatenate([x_new[..., 0], x_new[..., 1]], axis=-1) if trace else None
+            return (x_new, w_new, buf, nint + inter.astype(dtype)), (sample, lab)
 
         xi = jax.random.normal(k_lab, (2, S, A, 3), dtype)  # gust and capture noise
+        # the reference at every lab sample, vectorized outside the loop: (S + 1, A, 3)
+        taus = (jnp.arange(S + 1, dtype=dtype) * h)[:, None, None]
+        pr, vr = hermite_reference(P0, V0, P1, V1, T, taus)
         carry0 = (state.quad, state.gust, state.buf, jnp.zeros((A,), dtype))
-        (quad, gust, buf, nint), lab_traj = jax.lax.scan(
-            body, carry0, (jnp.arange(S), xi[0], xi[1])
+        (quad, gust, buf, nint), (samples, lab_traj) = jax.lax.scan(
+            body, carry0, (pr[:-1], vr[:-1], pr[1:], vr[1:], xi[0], xi[1])
         )
-        meas = self._to_space(self._measure(buf, self.feedback_window, h))
+        # the step's captures (S, A, 6), oldest first, prepended newest-first to the history
+        stream = jnp.concatenate([jnp.swapaxes(samples[::-1], 0, 1), state.hist], axis=1)
+        hist = stream[:, : self.history_len]
+        meas = self._to_space(self._measure(hist, self.feedback_window, h))
         if self.coupling == "state_feedback":
             inner1 = self.inner.with_true_state(inner1, jnp.where(mask[:, None], meas, s1))
-        new = CPSState(inner=inner1, quad=quad, gust=gust, buf=buf, meas=meas, filter_frac=nint / S)
+        new = CPSState(
+            inner=inner1,
+            quad=quad,
+            gust=gust,
+            buf=buf,
+            hist=hist,
+            meas=meas,
+            filter_frac=nint / S,
+        )
         return new, lab_traj
 
     def observe(self, state: CPSState) -> jax.Array:
