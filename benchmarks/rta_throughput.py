@@ -1,0 +1,137 @@
+"""RTA QP throughput: jaxsat's exact relaxed-QP solver vmapped vs a quadprog loop, same instances.
+
+    python benchmarks/rta_throughput.py [--sizes 1 1024 65536] [--repeats 5] [--ref 2000]
+    python benchmarks/rta_throughput.py --standoff 1000      # closed-loop Exp-2 figures too
+
+Instances: jaxsat.rta.instances.random_instances (1-3 neighbours plus the chief, separations
+30-400 m, speeds 0-8 m/s, gamma3 1e2..1e8, ~11% hard-infeasible), float64. jaxsat solves the
+filter's form (4 collision rows, speed, acceleration, discrete-speed rows + the thrust box in
+closed form) with the default fixed iteration count, and with early exit; the reference is
+quadprog (Goldfarb-Idnani, compiled) on the explicit-slack QP with the box as six rows, one
+instance per call in a Python loop. Reported: median QPs/s over repeats after a warm-up call,
+the ratio to the reference and the max |u - u_ref| over the reference instances.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxsat  # noqa: E402,F401  (float64)
+from jaxsat.rta import solve_relaxed_qp  # noqa: E402
+from jaxsat.rta.instances import quadprog_reference, random_instances  # noqa: E402
+from jaxsat.rta.qp import DEFAULT_ITERS  # noqa: E402
+
+
+def _time(f, args, repeats):
+    jax.block_until_ready(f(*args))
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def qp_table(sizes, repeats, n_ref, seed=0):
+    n_max = max(max(sizes), n_ref)
+    d = random_instances(n_max, seed=seed)
+    G, h, a, g = (jnp.asarray(d[k]) for k in ("G", "h", "u_nom", "gamma"))
+    solvers = {
+        f"jaxsat fixed ({DEFAULT_ITERS} it)": jax.jit(
+            jax.vmap(lambda *x: solve_relaxed_qp(*x, box=1.0))
+        ),
+        "jaxsat early exit": jax.jit(
+            jax.vmap(lambda *x: solve_relaxed_qp(*x, box=1.0, early_exit=True))
+        ),
+    }
+    rows = []
+    t0 = time.perf_counter()
+    ref = np.stack(
+        [
+            quadprog_reference(d["G_box"][i], d["h_box"][i], d["u_nom"][i], d["gamma"][i])
+            for i in range(n_ref)
+        ]
+    )
+    t_ref = time.perf_counter() - t0
+    ref_rate = n_ref / t_ref
+    rows.append(("quadprog loop (explicit slack)", n_ref, ref_rate, 1.0, 0.0))
+    for name, f in solvers.items():
+        u_ref = np.asarray(f(G[:n_ref], h[:n_ref], a[:n_ref], g[:n_ref]))
+        err = float(np.abs(u_ref - ref).max())
+        for n in sizes:
+            t = _time(f, (G[:n], h[:n], a[:n], g[:n]), repeats)
+            rows.append((name, n, n / t, (n / t) / ref_rate, err))
+    print(f"{'solver':34s} {'batch':>7s} {'QPs/s':>12s} {'x quadprog':>11s} {'max|u-u_ref|':>13s}")
+    for name, n, rate, ratio, err in rows:
+        print(f"{name:34s} {n:7d} {rate:12.0f} {ratio:11.1f} {err:13.2e}")
+    return rows
+
+
+def standoff_table(n_runs, T=1000, delta=10.0, seed=11):
+    """SPEC Exp-2 standoff on the CW plant with WaypointPD (same loop as the tests)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+    from test_rta_filter import make_standoff  # noqa: E402  (the tests' closed loop)
+
+    from jaxsat.controllers import WaypointPD
+    from jaxsat.rta import RTAFilter, RTAParams
+
+    rng = np.random.default_rng(seed)
+    START = np.array([[-200.0, 0, 0], [0, -200.0, 0]])
+    WPS = np.array(
+        [
+            [[300.0, 0, 0], [-300, 0, 0], [300, 0, 0], [-300, 0, 0]],
+            [[0, 300.0, 0], [0, -300, 0], [0, 300, 0], [0, -300, 0]],
+        ]
+    )
+    s = jnp.asarray(START[None] + rng.uniform(-delta, delta, (n_runs, 2, 3)))
+    w = jnp.asarray(WPS[None] + rng.uniform(-delta, delta, (n_runs, 2, 4, 3)))
+    print(f"\nExp-2 standoff, {n_runs} runs, starts/waypoints +-{delta} m, {T} s, CW dt = 1 s")
+    print(
+        f"{'k_v':>4s} {'filter':8s} {'min sep agent':>13s} {'min sep chief':>13s} "
+        f"{'max speed':>9s} {'all 8 reached':>13s} {'wall s':>7s}"
+    )
+    for kv in (1.0, 2.0):
+        ctrl = WaypointPD(k_v=kv)
+        for name, filt in (
+            ("off", None),
+            ("default", RTAFilter()),
+            ("pure", RTAFilter(RTAParams.pure())),
+        ):
+            t0 = time.perf_counter()
+            c = jax.device_get(make_standoff(filt, ctrl, T)(s, w))
+            wall = time.perf_counter() - t0
+            live = ((c["reached"] == 4).all(1) & (c["timeouts"] == 0).all(1)).mean()
+            print(
+                f"{kv:4.1f} {name:8s} {c['sep_aa'].min():13.2f} {c['sep_c'].min():13.2f} "
+                f"{c['vmax'].max():9.3f} {live:13.3f} {wall:7.1f}"
+            )
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 65536])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--ref", type=int, default=2000, help="instances solved by quadprog")
+    ap.add_argument("--standoff", type=int, default=0, help="closed-loop runs (0: skip)")
+    args = ap.parse_args(argv)
+    print(
+        f"jax {jax.__version__}, backend {jax.default_backend()}, "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}"
+    )
+    qp_table(args.sizes, args.repeats, args.ref)
+    if args.standoff:
+        standoff_table(args.standoff)
+
+
+if __name__ == "__main__":
+    main()
