@@ -44,7 +44,7 @@ class WaypointParams:
     beta: float = 1e-2  # progress reward weight, 1/m
     nu: float = 1e-2  # speed-penalty weight, s/m
     sigma: float = 0.308  # speed-limit slope, 1/s
-    eta: float = 0.115  # speed-limit factor (not in the paper; calibrated, see docs/training.md)
+    eta: float = 0.13  # speed-limit factor (not in the paper; calibrated, see docs/training.md)
     speed_cap: float = 8.0  # m/s, upper bound of the speed limit (addition; inf: the paper's)
     success_bonus: float = 0.1  # terminal reward on success (addition to the paper's reward)
     step_cost: float = 0.0  # per-step cost (alternative remedy for the parking trap)
