@@ -61,7 +61,7 @@ __all__ = [
 ]
 
 MANIFEST_FORMAT = "jaxsat-sweep/1"
-DEFAULT_BLOCK = 128  # runs per vmapped block (per device): bounds working memory
+DEFAULT_BLOCK = 512  # runs per vmapped block (per device): bounds working memory
 DEFAULT_CHUNK = 2048  # target runs per chunk (unit of progress and of writing)
 
 
@@ -615,14 +615,23 @@ def run_keys(seed: int, run_ids) -> np.ndarray:
 
 
 def _layout(n: int, block: int, chunk: int, ndev: int) -> tuple[int, int, int]:
-    """(block size, blocks per chunk, number of chunks) for a group of n runs."""
+    """(block size, blocks per chunk, number of chunks) for a group of n runs.
+
+    The block size depends only on the design and the group (never on the devices), so each
+    run is computed by the same per-block program everywhere. Blocks per chunk: a multiple of
+    the device count, at most ~chunk runs, choosing the fewest padded blocks (then the largest).
+    """
     b = min(block, -(-n // 8) * 8)  # never larger than the group (rounded up to 8)
     nblocks = -(-n // b)
-    per_chunk = max(1, -(-chunk // b))
-    n_chunks = -(-nblocks // per_chunk)
-    per_chunk = -(-nblocks // n_chunks)  # balance the chunks
-    per_chunk = -(-per_chunk // ndev) * ndev
-    return b, per_chunk, n_chunks
+    kmax = max(1, -(-chunk // (b * ndev)))
+    best = None
+    for k in range(1, kmax + 1):
+        per_chunk = k * ndev
+        n_chunks = -(-nblocks // per_chunk)
+        cost = (n_chunks * per_chunk, -per_chunk)
+        if best is None or cost < best[0]:
+            best = (cost, per_chunk, n_chunks)
+    return b, best[1], best[2]
 
 
 # --- storage ------------------------------------------------------------------------------------
@@ -999,7 +1008,7 @@ def summary_figure(table, design: SweepDesign, path: str | Path) -> Path | None:
                 ax.set_ylabel(m, fontsize=7)
             ax.tick_params(labelsize=6)
     fig.suptitle(f"sweep {design.name}: {len(y):,} runs", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / fig.get_figheight()))
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
