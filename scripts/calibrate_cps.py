@@ -74,7 +74,7 @@ def behaviour(res, scenario):
     err = np.linalg.norm(pos - wp, axis=-1)
     lateral = np.linalg.norm(pos[:, 1:], axis=-1)  # off the x-axis legs
     return {
-        "z_saturated_fraction": float(np.mean(np.abs(act[:, 2]) >= 0.999)),
+        "z_near_full_fraction": float(np.mean(np.abs(act[:, 2]) >= 0.9)),  # |u_z| >= 0.9 N
         "near_goal_s": float(np.sum((err > 15.0) & (err < 60.0))),  # time in 15-60 m of goal
         "lateral_rms_m": float(np.sqrt(np.mean(lateral**2))),
     }
