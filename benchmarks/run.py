@@ -6,11 +6,13 @@
 
 Rows (medians of --repeats timed runs after a warm-up/compile run, unless said otherwise):
 - env steps/s: WaypointEnv, jit(scan(vmap(step))) with fresh auto-reset and a 64x64 MLP policy,
-  N envs split over every device (benchmarks/env_throughput.py);
+  N envs split over every device (benchmarks/env_throughput.py, in a fresh process with
+  JAXSAT_X64=0 as training runs);
 - RTA filter solves/s: RTAFilter on random two-deputy states (each solve: both QP passes of one
   deputy), float64, jit(vmap);
-- SIM (J2) and CPS plant agent-seconds/s: 1 s control periods of N single-agent runs under a
-  bounded feedback law (benchmarks/cps_throughput.py);
+- SIM (J2) and CPS plant agent-seconds/s: 1 s control periods of N single-agent runs from
+  distinct random starts under a bounded feedback law (as benchmarks/cps_throughput.py, whose
+  runs all share one start: deterministic identical runs that vmap computes only once);
 - training env steps/s: brax PPO `train.py --preset paper` steady-state steps/s, fresh process
   (benchmarks/train_throughput.py; skipped by --quick or --no-training);
 - sweep scenario runs/min: an Exp-3-style sweep (SIM plant, RTA on, timing jitter, r_c and
@@ -49,6 +51,7 @@ os.environ["JAXSAT_X64"] = "1"  # the RTA and the SIM plant are float64 (the env
 sys.path.insert(0, str(HERE))
 
 import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxsat  # noqa: E402
@@ -87,9 +90,20 @@ def _median_time(fn, repeats: int) -> float:
 
 # --- jaxsat rows ---------------------------------------------------------------
 def bench_env(n: int, steps: int, repeats: int) -> float:
-    from env_throughput import make_jax_runner, median_rate
-
-    return median_rate(make_jax_runner(n, steps, "mlp"), n, steps, repeats)
+    """env_throughput's jax runner in a fresh process with x64 off (training runs float32)."""
+    code = (
+        f"import json, sys; sys.path.insert(0, {str(HERE)!r})\n"
+        "from env_throughput import make_jax_runner, median_rate\n"
+        f"print(json.dumps(median_rate(make_jax_runner({n}, {steps}, 'mlp'), {n}, {steps}, "
+        f"{repeats})))\n"
+    )
+    env = dict(os.environ, JAXSAT_X64="0")
+    p = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT
+    )
+    if p.returncode:
+        raise RuntimeError(f"env benchmark failed: {p.stderr[-500:]}")
+    return float(p.stdout.strip().splitlines()[-1])
 
 
 def bench_rta(n: int, repeats: int) -> float:
@@ -121,12 +135,36 @@ def bench_rta(n: int, repeats: int) -> float:
 
 
 def bench_plant(kind: str, n: int, steps: int, repeats: int) -> float:
-    from cps_throughput import make_runner
-
+    """Agent-seconds/s of n single-agent runs, each from its own start (so that vmap really
+    computes n runs: identical deterministic runs would be computed once)."""
     from jaxsat.plants import CPSPlant, J2Plant
 
     plant = J2Plant() if kind == "sim" else CPSPlant(inner=J2Plant())
-    return n * steps * plant.dt / _median_time(make_runner(plant, n, steps), repeats)
+    goal = jnp.array([300.0, 0.0, 0.0])
+
+    @jax.jit
+    def run(keys, starts):
+        def episode(key, start):
+            k0, k1 = jax.random.split(key)
+            s = plant.init(jnp.concatenate([start, jnp.zeros(3)])[None], k0)
+
+            def body(s, k):
+                rel = plant.observe(s)
+                u = jnp.clip(0.01 * (goal - rel[:, :3]) - 0.5 * rel[:, 3:], -1.0, 1.0)
+                return plant.step(s, u, k), None
+
+            s, _ = jax.lax.scan(body, s, jax.random.split(k1, steps))
+            return plant.true_state(s).sum()
+
+        return jax.vmap(episode)(keys, starts)
+
+    def go(seed):
+        rng = np.random.default_rng(seed)
+        starts = jnp.asarray(rng.uniform(-300.0, 300.0, (n, 3)))
+        keys = jax.random.split(jax.random.PRNGKey(seed), n)
+        jax.block_until_ready(run(keys, starts))
+
+    return n * steps * plant.dt / _median_time(go, repeats)
 
 
 def bench_training(timesteps: int) -> dict:
@@ -250,8 +288,8 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--train-timesteps",
         type=int,
-        default=None,
-        help="training budget (default: the paper preset's)",
+        default=1_000_000,
+        help="training budget for the steady steps/s (default 1e6; the paper preset's is 3e6)",
     )
     ap.add_argument("--peer-seconds", type=float, default=5.0)
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
