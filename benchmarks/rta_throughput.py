@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
@@ -79,22 +78,11 @@ def qp_table(sizes, repeats, n_ref, seed=0):
 
 def standoff_table(n_runs, T=1000, delta=10.0, seed=11):
     """SPEC Exp-2 standoff on the CW plant with WaypointPD (same loop as the tests)."""
-    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-    from test_rta_filter import make_standoff  # noqa: E402  (the tests' closed loop)
-
     from jaxsat.controllers import WaypointPD
     from jaxsat.rta import RTAFilter, RTAParams
+    from jaxsat.rta.standoff import make_standoff, perturbed
 
-    rng = np.random.default_rng(seed)
-    START = np.array([[-200.0, 0, 0], [0, -200.0, 0]])
-    WPS = np.array(
-        [
-            [[300.0, 0, 0], [-300, 0, 0], [300, 0, 0], [-300, 0, 0]],
-            [[0, 300.0, 0], [0, -300, 0], [0, 300, 0], [0, -300, 0]],
-        ]
-    )
-    s = jnp.asarray(START[None] + rng.uniform(-delta, delta, (n_runs, 2, 3)))
-    w = jnp.asarray(WPS[None] + rng.uniform(-delta, delta, (n_runs, 2, 4, 3)))
+    s, w = perturbed(n_runs, seed=seed, delta=delta)
     print(f"\nExp-2 standoff, {n_runs} runs, starts/waypoints +-{delta} m, {T} s, CW dt = 1 s")
     print(
         f"{'k_v':>4s} {'filter':8s} {'min sep agent':>13s} {'min sep chief':>13s} "

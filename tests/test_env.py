@@ -61,9 +61,9 @@ def test_observation_and_reset_velocity(waypoint_env):
 def test_reward_both_speed_branches(waypoint_env, env_fns, case):
     _, step = env_fns
     far = case in ("capped-penalised", "under-cap")
-    start, goal = np.array([1000.0 if far else 200.0, 0.0, 0.0]), np.zeros(3)
-    # eta*sigma*|e| ~ 0.115*0.308*200 ~ 7 m/s: 2 m/s is below the limit, 15 m/s above. At
-    # 1000 m the distance limit is ~35 m/s and the 8 m/s cap decides: 9 m/s is penalised.
+    start, goal = np.array([1000.0 if far else 150.0, 0.0, 0.0]), np.zeros(3)
+    # eta*sigma*|e| ~ 0.13*0.308*150 ~ 6 m/s: 2 m/s is below the limit, 15 m/s above. At
+    # 1000 m the distance limit is ~40 m/s and the 8 m/s cap decides: 9 m/s is penalised.
     vel = {
         "slow-no-penalty": [-2.0, 0.5, 0.0],
         "fast-penalised": [-15.0, 3.0, -1.0],
