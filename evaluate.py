@@ -80,6 +80,31 @@ def baseline_metrics(res: dict) -> dict:
     }
 
 
+def interaction_check(per_agent: dict) -> str:
+    """Exp 2 agent 1 against Exp 1 (same start and legs, no RTA): no interaction expected."""
+    import numpy as np
+
+    lines = []
+    for p in PLANT_NAMES:
+        if ("exp1", p) not in per_agent or ("exp2", p) not in per_agent:
+            continue
+        one, two = per_agent[("exp1", p)], per_agent[("exp2", p)]
+        row = [f"{p:>4}"]
+        for key, label in (
+            ("time_s", "time s"),
+            ("distance_m", "distance m"),
+            ("delta_v", "dv m/s"),
+        ):
+            a = np.asarray(one[f"per_agent_{key}"])[:, 0]
+            b = np.asarray(two[f"per_agent_{key}"])[:, 0]
+            row.append(f"{label} {b.mean():8.1f} vs {a.mean():8.1f} +- {a.std():.1f}")
+        lines.append("  ".join(row))
+    if not lines:
+        return ""
+    head = "== EXP2 agent 1 vs EXP1 (same legs, RTA off: the agents do not interact) =="
+    return "\n".join([head, *lines])
+
+
 def cmd_run(args) -> int:
     import jaxsat
     from jaxsat.baseline import run_baseline
@@ -94,6 +119,7 @@ def cmd_run(args) -> int:
     jobs = [(e, p) for e in args.experiments for p in args.plants]
     total = len(jobs) + (1 if "exp1" in args.experiments else 0)
     results: dict[str, dict] = {e: {} for e in args.experiments}
+    per_agent: dict[tuple[str, str], dict] = {}
     t_start = time.perf_counter()
     k = 0
 
@@ -117,6 +143,7 @@ def cmd_run(args) -> int:
         t0 = time.perf_counter()
         res = run_scenario(sc, policy, runs=runs, seed=args.seed)
         results[e][p] = summarize(res)
+        per_agent[(e, p)] = res
         if not args.no_figures:
             fig = run_scenario(sc, policy, runs=1, seed=args.seed, trajectory=True)
             plot_run(
@@ -132,6 +159,9 @@ def cmd_run(args) -> int:
             f"{m['targets_reached']:.2f}/{sc.total_targets}, time {m['time_s']:.1f} s"
         )
     tables = "\n\n".join(format_experiment_table(e, results[e]) for e in args.experiments)
+    checks = interaction_check(per_agent)
+    if checks:
+        tables += "\n\n" + checks
     print("\n" + tables)
     (out / "tables.txt").write_text(tables + "\n")
     _write_json(out / "results.json", results)
