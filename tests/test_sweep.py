@@ -252,9 +252,9 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, small, referenc
     out = tmp_path / f"s.{fmt}"
     part = run_sweep(small, pd_policy, out, chunk=8, progress=False, max_chunks=1)
     assert 0 < part.num_rows < small.n_runs
-    if fmt == "csv":  # killed mid-write: a torn last line
-        with open(out, "a") as f:
-            f.write("17,4,1,sim,1.0,0.3,1.2")
+    if fmt == "csv":  # killed mid-write: a chunk only partly written, then a torn line
+        lines = out.read_text().splitlines(keepends=True)
+        out.write_text("".join(lines[:-3]) + lines[-3][: len(lines[-3]) // 2])
     full = run_sweep(small, pd_policy, out, chunk=8, progress=False)
     ids = full.column("run_id").to_pylist()
     assert ids == list(range(small.n_runs))  # every run, exactly once
