@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxsat.experiment import METRICS  # noqa: E402
+
 __all__ = ["plot_run"]
 
 _AXES = ("x (radial)", "y (along-track)", "z (normal)")
@@ -170,19 +172,7 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
     # summary text
     ax = fig.add_subplot(gs[2, 2])
     ax.axis("off")
-    lines = [
-        f"{k}: {float(np.asarray(result[k])[0]):.2f}"
-        for k in (
-            "targets_reached",
-            "time_s",
-            "distance_m",
-            "delta_v",
-            "min_separation_m",
-            "min_chief_distance_m",
-            "max_speed",
-            "rta_active_fraction",
-        )
-    ]
+    lines = [f"{k}: {float(np.asarray(result[k])[0]):.2f}" for k in METRICS]
     ax.text(0.02, 0.98, "run 0\n" + "\n".join(lines), va="top", family="monospace", fontsize=12)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
