@@ -5,9 +5,9 @@
     python benchmarks/run.py --quick         # smaller sizes, no training row
 
 Rows (medians of --repeats timed runs after a warm-up/compile run, unless said otherwise):
-- env steps/s: WaypointEnv, jit(scan(vmap(step))) with fresh auto-reset and a 64x64 MLP policy,
-  N envs split over every device (benchmarks/env_throughput.py, in a fresh process with
-  JAXSAT_X64=0 as training runs);
+- env steps/s: WaypointEnv, jit(scan(vmap(step))) with fresh auto-reset, uniform random
+  actions (as the peer's) and a 64x64 MLP policy, N envs split over every device
+  (benchmarks/env_throughput.py, in a fresh process with JAXSAT_X64=0 as training runs);
 - RTA filter solves/s: RTAFilter on random two-deputy states (each solve: both QP passes of one
   deputy), float64, jit(vmap);
 - SIM (J2) and CPS plant agent-seconds/s: 1 s control periods of N single-agent runs from
@@ -89,12 +89,12 @@ def _median_time(fn, repeats: int) -> float:
 
 
 # --- jaxsat rows ---------------------------------------------------------------
-def bench_env(n: int, steps: int, repeats: int) -> float:
+def bench_env(n: int, steps: int, repeats: int, policy: str = "mlp") -> float:
     """env_throughput's jax runner in a fresh process with x64 off (training runs float32)."""
     code = (
         f"import json, sys; sys.path.insert(0, {str(HERE)!r})\n"
         "from env_throughput import make_jax_runner, median_rate\n"
-        f"print(json.dumps(median_rate(make_jax_runner({n}, {steps}, 'mlp'), {n}, {steps}, "
+        f"print(json.dumps(median_rate(make_jax_runner({n}, {steps}, {policy!r}), {n}, {steps}, "
         f"{repeats})))\n"
     )
     env = dict(os.environ, JAXSAT_X64="0")
@@ -304,7 +304,8 @@ def main(argv=None) -> int:
     res: dict = {}
     t_all = time.perf_counter()
     log("env ...")
-    res["env_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats)
+    res["env_random_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "random")
+    res["env_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "mlp")
     log("rta ...")
     res["rta_solves_per_s"] = bench_rta(a.rta_batch, a.repeats)
     log("plants ...")
@@ -335,11 +336,12 @@ def main(argv=None) -> int:
     )
     rows = [
         (
-            "env steps/s",
-            res["env_steps_per_s"],
-            f"WaypointEnv, {a.env_envs} envs, MLP policy",
+            "env steps/s, random actions",
+            res["env_random_steps_per_s"],
+            f"WaypointEnv, {a.env_envs} envs",
             res.get("peer_sas"),
         ),
+        ("env steps/s, MLP policy", res["env_steps_per_s"], "same, 64x64 tanh MLP", None),
         (
             "RTA filter solves/s",
             res["rta_solves_per_s"],
