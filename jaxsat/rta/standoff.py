@@ -42,7 +42,8 @@ def make_standoff(filt, ctrl, T=HORIZON, plant=CWPlant(dt=1.0)):
     Waypoint sequencing: next waypoint within ACCEPT m; a waypoint task times out after
     TIMEOUT s (counted, then skipped). Measured acceleration = velocity difference / dt.
     Summary: min agent-agent / agent-chief separation and max speed over every step,
-    waypoints reached, timeouts, max QP residual, any fault.
+    waypoints reached, timeouts, t_done (A,) s when each agent's last waypoint task ended
+    (inf: still flying at the horizon), max QP residual, any fault.
     """
     Phi, Gam = plant.matrices
 
@@ -55,6 +56,8 @@ def make_standoff(filt, ctrl, T=HORIZON, plant=CWPlant(dt=1.0)):
             reached=jnp.zeros(A, jnp.int32),
             timer=jnp.zeros(A),
             timeouts=jnp.zeros(A, jnp.int32),
+            t_done=jnp.full(A, jnp.inf),
+            t=0.0,
             sep_aa=jnp.inf,
             sep_c=jnp.inf,
             vmax=0.0,
@@ -81,6 +84,10 @@ def make_standoff(filt, ctrl, T=HORIZON, plant=CWPlant(dt=1.0)):
                 reached=c["reached"] + hit,
                 timer=jnp.where(tout, 0.0, timer),
                 timeouts=c["timeouts"] + tout,
+                t_done=jnp.where(
+                    live & (c["idx"] + (hit | tout) == 4), c["t"] + plant.dt, c["t_done"]
+                ),
+                t=c["t"] + plant.dt,
                 sep_aa=jnp.minimum(c["sep_aa"], jnp.linalg.norm(rel[0, :3] - rel[1, :3])),
                 sep_c=jnp.minimum(c["sep_c"], jnp.min(jnp.linalg.norm(rel[:, :3], axis=1))),
                 vmax=jnp.maximum(c["vmax"], jnp.max(jnp.linalg.norm(rel[:, 3:], axis=1))),
