@@ -2,6 +2,7 @@
 
     python benchmarks/rta_throughput.py [--sizes 1 1024 65536] [--repeats 5] [--ref 2000]
     python benchmarks/rta_throughput.py --standoff 1000      # closed-loop Exp-2 figures too
+    python benchmarks/rta_throughput.py --sizes --liveness 1000   # roundabout-bias sweep only
 
 Instances: jaxsat.rta.instances.random_instances (1-3 neighbours plus the chief, separations
 30-400 m, speeds 0-8 m/s, gamma3 1e2..1e8, ~11% hard-infeasible), float64. jaxsat solves the
@@ -105,20 +106,94 @@ def standoff_table(n_runs, T=1000, delta=10.0, seed=11):
             )
 
 
+def liveness_table(n_runs, betas, kvs, T=2000, delta=10.0, seed=11):
+    """Roundabout bias beta x velocity gain k_v on the perturbed standoff (default options else).
+
+    live: all 8 waypoints reached, no 500 s timeout, within T s; timeout: some waypoint task
+    timed out; flying: neither, still under way at T. t_done: mean / max over live runs of the
+    time the later deputy finished; "off" rows (no filter) give the reference time; over: runs
+    with a separation below r_c - 0.5 m or a speed above v_c + 0.05 m/s at some step.
+    """
+    from jaxsat.controllers import WaypointPD
+    from jaxsat.rta import RTAFilter, RTAParams
+    from jaxsat.rta.standoff import make_standoff, perturbed
+
+    P = RTAParams()
+    s, w = perturbed(n_runs, seed=seed, delta=delta)
+    print(
+        f"\nLiveness sweep, {n_runs} runs (seed {seed}), starts/waypoints +-{delta} m, {T} s, "
+        "CW dt = 1 s"
+    )
+    print(
+        f"{'k_v':>4s} {'beta N':>6s} {'live':>6s} {'timeout':>7s} {'flying':>6s} "
+        f"{'sep agent':>9s} {'sep chief':>9s} {'max speed':>9s} {'t_done mean':>11s} "
+        f"{'t_done max':>10s} {'over':>4s} {'max res':>8s} {'wall s':>6s}"
+    )
+    rows = []
+    for kv in kvs:
+        ctrl = WaypointPD(k_v=kv)
+        for beta in [None, *betas]:
+            filt = None if beta is None else RTAFilter(RTAParams(beta=beta))
+            t0 = time.perf_counter()
+            c = jax.device_get(make_standoff(filt, ctrl, T)(s, w))
+            wall = time.perf_counter() - t0
+            done = (c["reached"] == 4).all(1) & (c["timeouts"] == 0).all(1)
+            tout = (c["timeouts"] > 0).any(1)
+            flying = ~done & ~tout
+            t_done = c["t_done"].max(1)[done]
+            r = dict(
+                k_v=kv,
+                beta=beta,
+                live=done.mean(),
+                timeout=tout.mean(),
+                flying=flying.mean(),
+                sep_aa=c["sep_aa"].min(),
+                sep_c=c["sep_c"].min(),
+                vmax=c["vmax"].max(),
+                t_mean=t_done.mean() if t_done.size else np.nan,
+                t_max=t_done.max() if t_done.size else np.nan,
+                res=float(np.max(c["res"])),
+                fault=bool(np.any(c["fault"])),
+                over=int(
+                    np.sum(
+                        (np.minimum(c["sep_aa"], c["sep_c"]) < P.r_c - 0.5)
+                        | (c["vmax"] > P.v_c + 0.05)
+                    )
+                ),
+            )
+            rows.append(r)
+            name = "off" if beta is None else f"{beta:.2f}"
+            print(
+                f"{kv:4.1f} {name:>6s} {r['live']:6.3f} {r['timeout']:7.3f} {r['flying']:6.3f} "
+                f"{r['sep_aa']:9.2f} {r['sep_c']:9.2f} {r['vmax']:9.3f} {r['t_mean']:11.1f} "
+                f"{r['t_max']:10.0f} {r['over'] if beta else '':>4} {r['res']:8.1e} {wall:6.1f}"
+                + ("  FAULT" if r["fault"] else "")
+            )
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 65536])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1, 1024, 65536])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ref", type=int, default=2000, help="instances solved by quadprog")
     ap.add_argument("--standoff", type=int, default=0, help="closed-loop runs (0: skip)")
+    ap.add_argument("--liveness", type=int, default=0, help="bias-sweep runs (0: skip)")
+    ap.add_argument("--betas", type=float, nargs="+", default=[0.5, 0.75, 1.0])
+    ap.add_argument("--kvs", type=float, nargs="+", default=[1.0, 1.5, 2.0, 3.0])
+    ap.add_argument("--horizon", type=int, default=2000, help="liveness sweep horizon, s")
+    ap.add_argument("--seed", type=int, default=11, help="liveness sweep perturbation seed")
     args = ap.parse_args(argv)
     print(
         f"jax {jax.__version__}, backend {jax.default_backend()}, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}"
     )
-    qp_table(args.sizes, args.repeats, args.ref)
+    if args.sizes:
+        qp_table(args.sizes, args.repeats, args.ref)
     if args.standoff:
         standoff_table(args.standoff)
+    if args.liveness:
+        liveness_table(args.liveness, args.betas, args.kvs, T=args.horizon, seed=args.seed)
 
 
 if __name__ == "__main__":

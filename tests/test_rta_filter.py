@@ -133,9 +133,9 @@ def test_rows_layout_and_inert_padding():
 def test_roundabout_bias_is_same_handed_and_local():
     chief = jnp.zeros((1, 6))
     b = roundabout_bias(jnp.array([-60.0, 0, 0, 0, 0, 0]), chief, P)
-    np.testing.assert_allclose(np.asarray(b), [0, -0.5, 0], atol=1e-15)  # z x (-x) = -y
+    np.testing.assert_allclose(np.asarray(b), [0, -P.beta, 0], atol=1e-15)  # z x (-x) = -y
     b = roundabout_bias(jnp.array([0.0, -60, 0, 0, 0, 0]), chief, P)
-    np.testing.assert_allclose(np.asarray(b), [0.5, 0, 0], atol=1e-15)  # z x (-y) = +x
+    np.testing.assert_allclose(np.asarray(b), [P.beta, 0, 0], atol=1e-15)  # z x (-y) = +x
     b = roundabout_bias(jnp.array([-120.0, 0, 0, 0, 0, 0]), chief, P)  # beyond 2 r_c
     np.testing.assert_array_equal(np.asarray(b), 0.0)
 
@@ -243,18 +243,19 @@ def test_nominal_standoff_pure_filter_deadlocks_default_does_not():
     assert _live(c_def)[0]
 
 
-@pytest.fixture(scope="module")
-def runs():
+@pytest.fixture(scope="module", params=[1.0, 2.0], ids=lambda kv: f"k_v={kv:g}")
+def runs(request):
+    """The perturbed standoff (N_RUNS runs, 1000 s) at velocity gain 1 and 2, filter on / off."""
     s, w = perturbed(N_RUNS)
-    ctrl = WaypointPD(k_v=1.0)
+    ctrl = WaypointPD(k_v=request.param)
     on = jax.device_get(make_standoff(RTAFilter(), ctrl)(s, w))
     off = jax.device_get(make_standoff(None, ctrl)(s, w))
-    return on, off
+    return on, off, request.param
 
 
 @pytest.mark.slow
 def test_standoff_without_filter_collides(runs):
-    _, off = runs
+    _, off, _ = runs
     sep = np.minimum(off["sep_c"], off["sep_aa"])
     assert np.all(sep < P.r_c - 0.5), sep.max()  # every perturbed run violates r_c
     assert np.mean(sep < 20.0) > 0.9
@@ -262,7 +263,7 @@ def test_standoff_without_filter_collides(runs):
 
 @pytest.mark.slow
 def test_standoff_with_filter_keeps_limits_every_step(runs):
-    on, _ = runs
+    on, _, _ = runs
     assert np.min(on["sep_c"]) >= P.r_c - 0.5, np.min(on["sep_c"])
     assert np.min(on["sep_aa"]) >= P.r_c - 0.5, np.min(on["sep_aa"])
     assert np.max(on["vmax"]) <= P.v_c + 0.05, np.max(on["vmax"])
@@ -270,6 +271,16 @@ def test_standoff_with_filter_keeps_limits_every_step(runs):
 
 
 @pytest.mark.slow
-def test_standoff_liveness_default_options(runs):
-    on, _ = runs
+def test_standoff_liveness_default_options(runs, request):
+    """Issue 5 liveness: all 8 waypoints, no 500 s timeout, within the 1000 s horizon.
+
+    Known gap (docs/rta.md, bias sweep): at k_v = 2 the default beta = 0.5 N leaves ~15% of
+    the runs stalled in front of the chief; a larger beta that fixes it erodes the speed limit
+    margin, so the default stays and this case is a strict xfail (it fails once it passes)."""
+    on, _, kv = runs
+    if kv >= 2.0:
+        request.applymarker(
+            pytest.mark.xfail(strict=True, reason="beta = 0.5 N stalls at k_v = 2 (docs/rta.md)")
+        )
     assert _live(on).mean() >= 0.99, _live(on).mean()
+    assert np.all(np.isfinite(on["t_done"][_live(on)]))
