@@ -20,7 +20,8 @@ import os
 import statistics
 import time
 
-os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+# One XLA host device per core: the vmapped batch is split across them (jaxsat.sharding).
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
@@ -30,6 +31,7 @@ import jaxsat  # noqa: E402,F401  (float64)
 from jaxsat.rta import solve_relaxed_qp  # noqa: E402
 from jaxsat.rta.instances import quadprog_reference, random_instances  # noqa: E402
 from jaxsat.rta.qp import DEFAULT_ITERS  # noqa: E402
+from jaxsat.sharding import batch_mesh, batch_sharding  # noqa: E402
 
 
 def _time(f, args, repeats):
@@ -69,8 +71,13 @@ def qp_table(sizes, repeats, n_ref, seed=0):
         u_ref = np.asarray(f(G[:n_ref], h[:n_ref], a[:n_ref], g[:n_ref]))
         err = float(np.abs(u_ref - ref).max())
         for n in sizes:
-            t = _time(f, (G[:n], h[:n], a[:n], g[:n]), repeats)
+            args = (G[:n], h[:n], a[:n], g[:n])
+            if n % jax.device_count() == 0:
+                sh = batch_sharding(batch_mesh())
+                args = tuple(jax.device_put(x, sh) for x in args)
+            t = _time(f, args, repeats)
             rows.append((name, n, n / t, (n / t) / ref_rate, err))
+    print(f"devices: {jax.device_count()} x {jax.devices()[0].platform} (batch split across them)")
     print(f"{'solver':34s} {'batch':>7s} {'QPs/s':>12s} {'x quadprog':>11s} {'max|u-u_ref|':>13s}")
     for name, n, rate, ratio, err in rows:
         print(f"{name:34s} {n:7d} {rate:12.0f} {ratio:11.1f} {err:13.2e}")

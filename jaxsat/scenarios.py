@@ -15,13 +15,12 @@ Positions are Hill-frame metres relative to the chief (agent 0, at the origin, u
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from jaxsat.validation import check_positive, check_vector
+from jaxsat.validation import check_positive, check_vector, read_mapping_file
 
 __all__ = ["AgentSpec", "Scenario", "PLANTS", "EXPERIMENTS", "experiment", "load_scenario"]
 
@@ -162,21 +161,7 @@ class Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Scenario from a .json, .toml or .yaml/.yml file."""
-    path = Path(path)
-    text = path.read_text()
-    if path.suffix == ".json":
-        d = json.loads(text)
-    elif path.suffix == ".toml":
-        import tomllib
-
-        d = tomllib.loads(text)
-    elif path.suffix in (".yaml", ".yml"):
-        import yaml
-
-        d = yaml.safe_load(text)
-    else:
-        raise ValueError(f"scenario file {path}: expected .json, .toml, .yaml or .yml")
-    return Scenario.from_dict(d)
+    return Scenario.from_dict(read_mapping_file(path, "scenario file"))
 
 
 # --- the paper's three experiments (SPEC section 6) -------------------------------------------

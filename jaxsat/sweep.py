@@ -46,6 +46,7 @@ import numpy as np
 
 from jaxsat.experiment import METRICS, RunConfig, make_filter, make_plant, scenario_program
 from jaxsat.scenarios import EXPERIMENTS, PLANTS, AgentSpec, Scenario, load_scenario
+from jaxsat.validation import read_mapping_file
 
 __all__ = [
     "FACTORS",
@@ -365,29 +366,7 @@ class SweepDesign:
 def load_design(path: str | Path) -> SweepDesign:
     """A sweep design from a .toml, .yaml/.yml or .json file."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"sweep design {path} not found")
-    text = path.read_text()
-    try:
-        if path.suffix == ".json":
-            d = json.loads(text)
-        elif path.suffix == ".toml":
-            import tomllib
-
-            d = tomllib.loads(text)
-        elif path.suffix in (".yaml", ".yml"):
-            import yaml
-
-            d = yaml.safe_load(text)
-        else:
-            raise ValueError(f"sweep design {path}: expected .toml, .yaml, .yml or .json")
-    except (json.JSONDecodeError, ValueError) as e:
-        if isinstance(e, ValueError) and "expected .toml" in str(e):
-            raise
-        raise ValueError(f"sweep design {path}: cannot parse: {e}") from e
-    except Exception as e:  # tomllib / yaml errors
-        raise ValueError(f"sweep design {path}: cannot parse: {e}") from e
-    return SweepDesign.from_dict(d, base_dir=path.parent)
+    return SweepDesign.from_dict(read_mapping_file(path, "sweep design"), base_dir=path.parent)
 
 
 # --- expansion ----------------------------------------------------------------------------------

@@ -46,3 +46,32 @@ def check_vector(owner: str, name: str, value, shape: tuple[int, ...]) -> np.nda
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{owner}.{name} must be finite (no NaN/inf), got {value!r}")
     return arr
+
+
+def read_mapping_file(path, what: str) -> dict:
+    """Parse a .json, .toml or .yaml/.yml file into a mapping; errors name `what` and the file."""
+    import json
+    from pathlib import Path
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {path} not found")
+    if path.suffix not in (".json", ".toml", ".yaml", ".yml"):
+        raise ValueError(f"{what} {path}: expected .json, .toml, .yaml or .yml")
+    text = path.read_text()
+    try:
+        if path.suffix == ".json":
+            d = json.loads(text)
+        elif path.suffix == ".toml":
+            import tomllib
+
+            d = tomllib.loads(text)
+        else:
+            import yaml
+
+            d = yaml.safe_load(text)
+    except Exception as e:  # json / tomllib / yaml parse errors
+        raise ValueError(f"{what} {path}: cannot parse: {e}") from e
+    if not isinstance(d, dict):
+        raise ValueError(f"{what} {path}: the top level must be a mapping, got {type(d).__name__}")
+    return d
