@@ -181,7 +181,7 @@ def liveness_table(n_runs, betas, kvs, T=2000, delta=10.0, seed=11):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="*", default=[1, 1024, 65536])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[1, 1024, 4096, 16384, 65536])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--ref", type=int, default=2000, help="instances solved by quadprog")
     ap.add_argument("--standoff", type=int, default=0, help="closed-loop runs (0: skip)")

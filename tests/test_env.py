@@ -266,6 +266,8 @@ _PARAMS = [
 def test_finite_obs_and_rewards_for_any_finite_actions(which, seed, scale, sign):
     p = _PARAMS[which]
     rng = np.random.default_rng(seed)
-    actions = (sign * scale * rng.standard_normal((p.max_steps, 3))).astype(np.float32)
+    f32 = np.finfo(np.float32).max
+    actions = np.clip(sign * scale * rng.standard_normal((p.max_steps, 3)), -f32, f32)
+    actions = actions.astype(np.float32)  # finite, up to float32's largest
     obs, rew = _episode_fn(p)(jax.random.PRNGKey(seed), jnp.asarray(actions))
     assert np.all(np.isfinite(np.asarray(obs))) and np.all(np.isfinite(np.asarray(rew)))
