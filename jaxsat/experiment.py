@@ -146,7 +146,6 @@ def scenario_program(plant, policy, rta, config, num_steps, trajectory, n_wp, st
             "rta_active": zA,
             "intervention": zA,
             "agent_steps": zA,
-            "prev_v": plant.observe(ps)[:, 3:].astype(f64),
             "acc": jnp.zeros((A, 3), f64),
             "step": jnp.zeros((), jnp.int32),
         }
@@ -165,9 +164,8 @@ def scenario_program(plant, policy, rta, config, num_steps, trajectory, n_wp, st
         nominal = action * config.f_c
         if rta is not None:
             applied, info = rta(obs, c["acc"], nominal, plant.n)
-            info = info if isinstance(info, dict) else vars(info)  # RTAInfo or a dict
-            active = info["active"].astype(f64)
-            interv = info["intervention"].astype(f64)
+            active = info.active.astype(f64)
+            interv = info.intervention.astype(f64)
         else:
             applied, active, interv = nominal, jnp.zeros(A, f64), jnp.zeros(A, f64)
         key, k_step = jax.random.split(c["key"])
@@ -207,7 +205,6 @@ def scenario_program(plant, policy, rta, config, num_steps, trajectory, n_wp, st
             rta_active=c["rta_active"] + run_f * active,
             intervention=c["intervention"] + run_f * interv,
             agent_steps=c["agent_steps"] + run_f,
-            prev_v=obs2[:, 3:],
             acc=(obs2[:, 3:] - obs[:, 3:]) / jnp.maximum(dt_tick, 1e-9),
             step=c["step"] + 1,
         )
@@ -293,7 +290,8 @@ def run_scenario(
     """Run a scenario `runs` times (Monte Carlo over every noise source) in one jitted program.
 
     policy: obs (A, 6) float32 -> action (A, 3) in [-1, 1]; plant: default ``make_plant``;
-    rta: a filter ``(rel (A,6), acc (A,3), nominal (A,3) N, n) -> (thrust (A,3), info)``,
+    rta: a filter ``(rel (A,6), acc (A,3), nominal (A,3) N, n) -> (thrust (A,3), info)`` with
+    ``info.active`` and ``info.intervention`` (A,) (``jaxsat.rta.RTAInfo``),
     default ``make_filter(scenario)``. Returns numpy arrays: each name of METRICS (runs,),
     per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays.
     mesh: a ``jaxsat.sharding.batch_mesh()`` to split the runs over its devices (the batch is
