@@ -18,6 +18,17 @@ _AXES = ("x (radial)", "y (along-track)", "z (normal)")
 _COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
 
 
+def _style(ax, xlabel, ylabel, title, *, log=False, legend_kw=None):
+    """Labels, grid, legend and title shared by the 2-D panels."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if log:
+        ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(**(legend_kw or {"fontsize": 8}))
+    ax.set_title(title)
+
+
 def _until_done(traj, run=0):
     """Slice a (R, T, ...) trajectory dict to run `run` up to the last running step."""
     running = np.asarray(traj["running"][run]).any(-1)
@@ -66,12 +77,9 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
             ax.scatter(w[:, a], w[:, b], color=c, marker="x", s=50)
         ax.add_patch(plt.Circle((0, 0), r_c, color="k", alpha=0.15, label=f"r_c = {r_c:g} m"))
         ax.scatter([0], [0], color="k", marker="*", s=100, label="chief")
-        ax.set_xlabel(f"{_AXES[a]} m")
-        ax.set_ylabel(f"{_AXES[b]} m")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title("trajectory, " + ("x-y plane" if b == 1 else "x-z plane"))
+        plane = "x-y plane" if b == 1 else "x-z plane"
+        _style(ax, f"{_AXES[a]} m", f"{_AXES[b]} m", f"trajectory, {plane}")
 
     # distance to current goal
     ax = fig.add_subplot(gs[1, 0])
@@ -84,12 +92,7 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
             label=agent_label(i),
         )
     ax.axhline(scenario.acceptance_radius, color="k", ls="--", lw=1, label="acceptance radius")
-    ax.set_xlabel("time s")
-    ax.set_ylabel("distance to current waypoint m")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("distance to goal")
+    _style(ax, "time s", "distance to current waypoint m", "distance to goal", log=True)
 
     # thrust per axis (agent 1 solid, others dashed)
     ax = fig.add_subplot(gs[1, 1])
@@ -106,12 +109,10 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
             )
     ax.axhline(f_c, color="k", lw=0.8, ls=":")
     ax.axhline(-f_c, color="k", lw=0.8, ls=":")
-    ax.set_xlabel("time s")
-    ax.set_ylabel("applied thrust N")
     ax.set_ylim(-1.3 * f_c, 1.3 * f_c)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title("thrust per axis")
+    _style(
+        ax, "time s", "applied thrust N", "thrust per axis", legend_kw={"fontsize": 7, "ncol": 2}
+    )
 
     # speed
     ax = fig.add_subplot(gs[1, 2])
@@ -119,11 +120,7 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
     for i in range(A):
         ax.plot(t, sp[:, i], color=_COLORS[i], label=agent_label(i))
     ax.axhline(v_c, color="r", ls="--", label=f"v_c = {v_c:g} m/s")
-    ax.set_xlabel("time s")
-    ax.set_ylabel("speed m/s")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("speed")
+    _style(ax, "time s", "speed m/s", "speed")
 
     # separations
     ax = fig.add_subplot(gs[2, 0])
@@ -143,12 +140,7 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
                 label=f"{agent_label(i)} - {agent_label(j)}",
             )
     ax.axhline(r_c, color="r", ls="--", label=f"r_c = {r_c:g} m")
-    ax.set_xlabel("time s")
-    ax.set_ylabel("distance m")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("separations")
+    _style(ax, "time s", "distance m", "separations", log=True)
 
     # RTA activity
     ax = fig.add_subplot(gs[2, 1])
@@ -163,11 +155,8 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, 
         ax.fill_between(
             t, 0, tr["rta_active"][:, i] * f_c * 2, color=_COLORS[i], alpha=0.12, step="post"
         )
-    ax.set_xlabel("time s")
-    ax.set_ylabel("intervention N (shaded: RTA active)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("RTA activity" + ("" if scenario.rta else " (RTA off)"))
+    title = "RTA activity" + ("" if scenario.rta else " (RTA off)")
+    _style(ax, "time s", "intervention N (shaded: RTA active)", title)
 
     # summary text
     ax = fig.add_subplot(gs[2, 2])
