@@ -22,14 +22,26 @@ import time
 import numpy as np
 
 
-def _timed(fn, seconds: float, repeats: int) -> list[float]:
+def _measure(fn, seconds: float, repeats: int, tool: str, what: str) -> dict:
+    """Warm fn up (5 calls), then its calls/s over `repeats` windows of `seconds` -> result row.
+
+    fn() does a chunk of work and returns how many operations it did.
+    """
+    for _ in range(5):
+        fn()
     rates = []
     for _ in range(repeats):
         n, t0 = 0, time.perf_counter()
         while (el := time.perf_counter() - t0) < seconds:
             n += fn()
         rates.append(n / el)
-    return rates
+    return {
+        "tool": tool,
+        "what": what,
+        "rate": statistics.median(rates),
+        "rates": rates,
+        "python": sys.version.split()[0],
+    }
 
 
 def docking_env(seconds: float, repeats: int) -> dict:
@@ -48,16 +60,8 @@ def docking_env(seconds: float, repeats: int) -> dict:
                 env.reset()
         return 100
 
-    for _ in range(5):  # warm-up
-        chunk()
-    rates = _timed(chunk, seconds, repeats)
-    return {
-        "tool": f"safe-autonomy-sims {getattr(safe_autonomy_sims, '__version__', '4.2.3')}",
-        "what": "Docking-v0 env steps/s (1 env)",
-        "rate": statistics.median(rates),
-        "rates": rates,
-        "python": sys.version.split()[0],
-    }
+    tool = f"safe-autonomy-sims {getattr(safe_autonomy_sims, '__version__', '4.2.3')}"
+    return _measure(chunk, seconds, repeats, tool, "Docking-v0 env steps/s (1 env)")
 
 
 def rta_filter(seconds: float, repeats: int) -> dict:
@@ -80,16 +84,10 @@ def rta_filter(seconds: float, repeats: int) -> dict:
             i[0] += 1
         return 20
 
-    for _ in range(5):
-        chunk()
-    rates = _timed(chunk, seconds, repeats)
-    return {
-        "tool": f"run-time-assurance {importlib.metadata.version('run-time-assurance')}",
-        "what": "Docking3dExplicitOptimizationRTA.filter_control calls/s",
-        "rate": statistics.median(rates),
-        "rates": rates,
-        "python": sys.version.split()[0],
-    }
+    tool = f"run-time-assurance {importlib.metadata.version('run-time-assurance')}"
+    return _measure(
+        chunk, seconds, repeats, tool, "Docking3dExplicitOptimizationRTA.filter_control calls/s"
+    )
 
 
 def main(argv=None) -> int:
