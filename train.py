@@ -57,7 +57,13 @@ import shlex  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from jaxsat.training.ppo import PRESETS, RunError, get_preset, validate_run_dir  # noqa: E402
+from jaxsat.training.ppo import (  # noqa: E402
+    ACTIVATIONS,
+    PRESETS,
+    RunError,
+    get_preset,
+    validate_run_dir,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -119,6 +125,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="fresh random episodes to evaluate the final policy on "
         "(default 2000; smoke 64; 0 skips)",
     )
+    n = p.add_argument_group("policy network")
+    n.add_argument(
+        "--activation",
+        choices=ACTIVATIONS,
+        default=None,
+        help="hidden-layer activation of both networks (default: the preset's, swish)",
+    )
+    n.add_argument(
+        "--obs-norm",
+        choices=("on", "off"),
+        default=None,
+        help="brax's running per-dimension observation normalization (default: the preset's)",
+    )
     g = p.add_argument_group("environment (WaypointParams) overrides")
     g.add_argument("--eta", type=float, default=None, help="speed-limit factor")
     g.add_argument("--success-bonus", type=float, default=None, help="terminal success reward")
@@ -158,6 +177,8 @@ def main(argv=None) -> int:
             num_timesteps=args.timesteps,
             num_envs=args.num_envs,
             num_evals=args.num_evals,
+            activation=args.activation,
+            normalize_observations=None if args.obs_norm is None else args.obs_norm == "on",
         )
     except ValueError as e:
         _fail(parser, str(e))
@@ -196,6 +217,8 @@ def main(argv=None) -> int:
     env_over = {k: v for k, v in env_over.items() if v is not None}
     if env_over and args.resume is not None:
         _fail(parser, "environment overrides cannot change a resumed run")
+    if args.resume is not None and (args.activation or args.obs_norm):
+        _fail(parser, "--activation and --obs-norm cannot change a resumed run")
 
     # --- training (imports jax/brax) --------------------------------------------------------
     from jaxsat.envs import WaypointParams

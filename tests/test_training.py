@@ -7,6 +7,7 @@ plus one subprocess check of the exit status.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -177,6 +178,8 @@ def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
         (["--preset", "nope"], "invalid choice: 'nope'"),
         (["--eta", "-1"], "WaypointParams.eta"),
         (["--speed-cap", "0"], "WaypointParams.speed_cap"),
+        (["--activation", "sigmoid"], "invalid choice: 'sigmoid'"),
+        (["--obs-norm", "maybe"], "invalid choice: 'maybe'"),
     ],
 )
 def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):
@@ -187,6 +190,46 @@ def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):
     assert e.value.code != 0
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_network_options_validated():
+    with pytest.raises(ValueError, match=r"PPOConfig.activation must be one of \['elu'"):
+        dataclasses.replace(PRESETS["paper"], activation="sigmoid")
+    assert PRESETS["paper"].activation == "swish"  # brax's default; the shipped policy's
+
+
+def test_non_default_network_trains_exports_and_loads(tmp_path):
+    """--activation relu --obs-norm off reach the exported policy and load back."""
+    out = tmp_path / "relu"
+    p = _run_train(
+        ["--preset", "smoke", "--out", str(out), "--final-episodes", "0"]
+        + ["--activation", "relu", "--obs-norm", "off"]
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    net = json.loads((out / "policy" / "policy.json").read_text())["network"]
+    assert net["activation"] == "relu" and net["normalize_observations"] is False
+    policy = ck.load_policy(out / "policy")
+    obs = np.random.default_rng(0).normal(size=(5, 6)).astype(np.float32)
+    act = np.asarray(policy(obs))
+    assert act.shape == (5, 3) and np.all(np.abs(act) <= 1.0)
+    # the loaded network applies ReLU: recompute the mean head by hand from the weights
+    with np.load(out / "policy" / "params.npz") as z:
+        w = {k: z[k] for k in z.files}
+    h = obs
+    for i in range(3):
+        h = h @ w[f"policy/params/hidden_{i}/kernel"] + w[f"policy/params/hidden_{i}/bias"]
+        if i < 2:
+            h = np.maximum(h, 0.0)
+    np.testing.assert_allclose(act, np.tanh(h[:, :3]), atol=1e-5)
+
+
+def test_resume_refuses_network_change(smoke_run, capsys, monkeypatch):
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+    run, _ = smoke_run
+    with pytest.raises(SystemExit) as e:
+        train_cli.main(["--resume", str(run), "--activation", "tanh"])
+    assert e.value.code == 2
+    assert "cannot change a resumed run" in capsys.readouterr().err
 
 
 def test_output_dir_holding_another_run(smoke_run, tmp_path, capsys):

@@ -22,6 +22,10 @@ from pathlib import Path
 
 from jaxsat.validation import check_positive, check_range
 
+# Hidden-layer activations offered (keys of brax.training.networks.ACTIVATION; brax is not
+# imported here so that train.py can validate its arguments before jax starts).
+ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
+
 __all__ = [
     "PPOConfig",
     "PRESETS",
@@ -65,6 +69,7 @@ class PPOConfig:
     normalize_observations: bool = True
     policy_hidden: tuple[int, ...] = (64, 64)
     value_hidden: tuple[int, ...] = (128, 128)
+    activation: str = "swish"  # hidden-layer activation, a key of brax.training.networks.ACTIVATION
 
     def __post_init__(self):
         o = "PPOConfig"
@@ -98,6 +103,11 @@ class PPOConfig:
             v = getattr(self, f)
             if not v or not all(isinstance(h, int) and h > 0 for h in v):
                 raise ValueError(f"{o}.{f} must be a non-empty tuple of positive ints, got {v!r}")
+
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"{o}.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
+            )
 
     @property
     def steps_per_update(self) -> int:
@@ -330,7 +340,7 @@ def train_ppo(
         "policy_hidden": list(config.policy_hidden),
         "value_hidden": list(config.value_hidden),
         "normalize_observations": config.normalize_observations,
-        "activation": "swish",
+        "activation": config.activation,
         "distribution_type": "tanh_normal",
     }
     factory = ck.network_factory(network_config)
