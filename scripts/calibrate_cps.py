@@ -1,6 +1,8 @@
 """Calibration sweep of the CPS plant's lab defaults against the paper's Exp 1 (SIM -> CPS).
 
     python scripts/calibrate_cps.py [--runs 4] [--seed 0] [--json PATH] [--quick]
+    python scripts/calibrate_cps.py --stage levers --runs 4
+    python scripts/calibrate_cps.py --stage edge --runs 8 --seeds 0 1 2
 
 Exp 1 (one agent, start (-200,0,0), four +-300 m waypoints, 15 m acceptance, 500 s timeout per
 waypoint) with the shipped policy (``jaxsat.load_policy()``) through the scenario runner
@@ -38,6 +40,64 @@ def combos(g):
     return out
 
 
+def levers(d):
+    """Fourth stage: the lab's other levers at the default gusts (and a few with weaker ones)."""
+    g, m, q = d.gust, d.mocap, d.quad
+    R = dataclasses.replace
+    return [
+        ("tracking h kp=4 kd=3", {"quad": R(q, kp_h=4.0, kd_h=3.0)}),
+        ("tracking h kp=4 kd=2", {"quad": R(q, kp_h=4.0, kd_h=2.0)}),
+        ("tracking h kp=10 kd=5", {"quad": R(q, kp_h=10.0, kd_h=5.0)}),
+        ("tracking v kp=8 kd=5", {"quad": R(q, kp_v=8.0, kd_v=5.0)}),
+        ("tracking v kp=6 kd=4", {"quad": R(q, kp_v=6.0, kd_v=4.0)}),
+        (
+            "tracking v kp=6 kd=4, gust 0.03/0.09",
+            {"quad": R(q, kp_v=6.0, kd_v=4.0), "gust": R(g, sigma_h=0.03, sigma_v=0.09)},
+        ),
+        ("thrust lag 0.15 s", {"quad": R(q, thrust_lag=0.15)}),
+        ("drag 0.6 /s", {"quad": R(q, drag=0.6)}),
+        ("fb vel window 1.5 s", {"mocap": R(m, feedback_vel_window=1.5)}),
+        ("fb vel window 2 s", {"mocap": R(m, feedback_vel_window=2.0)}),
+        ("capture noise 0", {"mocap": R(m, noise_std=0.0)}),
+        ("gust 0.05/0.10 (v = 2 h)", {"gust": R(g, sigma_h=0.05, sigma_v=0.10)}),
+        ("gust 0.055/0.055 (v = h)", {"gust": R(g, sigma_h=0.055, sigma_v=0.055)}),
+    ]
+
+
+EDGE_GUSTS = (0.042, 0.043, 0.044, 0.045)  # sigma_h m/s^2; sigma_v = 3 sigma_h
+BAND = {"time_s": (1.285, 2.14), "distance_m": (1.46, 2.84), "delta_v": (3.38, 10.52)}
+
+
+def in_band(r, ratio) -> bool:
+    """Issue 6's acceptance: all 4 targets, each increase within a factor 2 of the paper's."""
+    return r["targets_reached"] >= 4 and all(lo <= ratio[k] <= hi for k, (lo, hi) in BAND.items())
+
+
+def edge(policy, runs, seeds):
+    """Gust strength around the default x seeds, on evaluate.py's plants (SIM timing inside)."""
+    from jaxsat.experiment import make_plant
+
+    sc = experiment("exp1", "cps")
+    g = make_plant(sc).gust
+    print(f"{'seed':>4} {'sigma_h/v':>12} {'targets':>7} {'t x':>6} {'d x':>6} {'dV x':>6}  band")
+    rows = []
+    for seed in seeds:
+        base = means(run_scenario(experiment("exp1", "sim"), policy, runs=runs, seed=seed))
+        for h in EDGE_GUSTS:
+            plant = make_plant(sc, gust=dataclasses.replace(g, sigma_h=h, sigma_v=3 * h))
+            r = means(run_scenario(sc, policy, runs=runs, seed=seed, plant=plant))
+            ratio = {k: r[k] / base[k] for k in PAPER}
+            ok = in_band(r, ratio)
+            rows.append({"seed": seed, "sigma_h": h, **r, **ratio, "in_band": ok})
+            print(
+                f"{seed:>4} {h:>6.4f}/{3 * h:.3f} {r['targets_reached']:>7.2f} "
+                f"{ratio['time_s']:>6.3f} {ratio['distance_m']:>6.3f} {ratio['delta_v']:>6.3f}"
+                f"  {'in' if ok else 'out'}",
+                flush=True,
+            )
+    return rows
+
+
 def settings(quick: bool, stage: str):
     """(label, CPSPlant overrides) pairs: the defaults, then one factor at a time."""
     d = CPSPlant(inner=J2Plant())
@@ -47,6 +107,8 @@ def settings(quick: bool, stage: str):
         return out
     if stage == "combos":
         return out + combos(g)
+    if stage == "levers":
+        return out + levers(d)
     for sh, sv in ((0.0, 0.0), (0.01, 0.03), (0.02, 0.06), (0.04, 0.12), (0.08, 0.24)):
         out.append(
             (f"gust h={sh} v={sv}", {"gust": dataclasses.replace(g, sigma_h=sh, sigma_v=sv)})
@@ -143,10 +205,13 @@ def main(argv=None):
     )
     ap.add_argument(
         "--stage",
-        choices=("single", "combos"),
+        choices=("single", "combos", "levers", "edge"),
         default="single",
-        help="single: one factor at a time; combos: gust strength x tau grid",
+        help="single: one factor at a time; combos: gust strength x tau grid; levers: tracking"
+        " gains, lag, drag, velocity window, noise, gust axis ratio; edge: gust strength"
+        " 0.042-0.045 x --seeds on evaluate.py's plants",
     )
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="for --stage edge")
     a = ap.parse_args(argv)
 
     policy = jaxsat.load_policy()
@@ -156,6 +221,12 @@ def main(argv=None):
         return
     if a.exp23:
         exp23(policy, sim, a.runs, a.seed, {})
+        return
+    if a.stage == "edge":
+        rows = edge(policy, a.runs, a.seeds)
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump({"runs": a.runs, "rows": rows}, f, indent=1)
         return
     t0 = time.time()
     base = means(
