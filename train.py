@@ -138,6 +138,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="brax's running per-dimension observation normalization (default: the preset's)",
     )
+    d = p.add_argument_group(
+        "training disturbances (NoisyPlant around the CW plant; evals noise-free)"
+    )
+    d.add_argument(
+        "--train-accel-noise", type=float, default=None, help="m/s^2 per axis, held each step"
+    )
+    d.add_argument("--train-pos-noise", type=float, default=None, help="m per axis, observation")
+    d.add_argument("--train-vel-noise", type=float, default=None, help="m/s per axis, observation")
     g = p.add_argument_group("environment (WaypointParams) overrides")
     g.add_argument("--eta", type=float, default=None, help="speed-limit factor")
     g.add_argument("--success-bonus", type=float, default=None, help="terminal success reward")
@@ -179,6 +187,9 @@ def main(argv=None) -> int:
             num_evals=args.num_evals,
             activation=args.activation,
             normalize_observations=None if args.obs_norm is None else args.obs_norm == "on",
+            train_accel_noise=args.train_accel_noise,
+            train_pos_noise=args.train_pos_noise,
+            train_vel_noise=args.train_vel_noise,
         )
     except ValueError as e:
         _fail(parser, str(e))
@@ -217,8 +228,9 @@ def main(argv=None) -> int:
     env_over = {k: v for k, v in env_over.items() if v is not None}
     if env_over and args.resume is not None:
         _fail(parser, "environment overrides cannot change a resumed run")
-    if args.resume is not None and (args.activation or args.obs_norm):
-        _fail(parser, "--activation and --obs-norm cannot change a resumed run")
+    net_over = (args.activation, args.obs_norm, args.train_accel_noise, args.train_pos_noise)
+    if args.resume is not None and any(v is not None for v in (*net_over, args.train_vel_noise)):
+        _fail(parser, "network and training-noise options cannot change a resumed run")
 
     # --- training (imports jax/brax) --------------------------------------------------------
     from jaxsat.envs import WaypointParams

@@ -180,6 +180,7 @@ def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
         (["--speed-cap", "0"], "WaypointParams.speed_cap"),
         (["--activation", "sigmoid"], "invalid choice: 'sigmoid'"),
         (["--obs-norm", "maybe"], "invalid choice: 'maybe'"),
+        (["--train-vel-noise", "-1"], "PPOConfig.train_vel_noise"),
     ],
 )
 def test_bad_arguments_in_process(args, message, tmp_path, capsys, monkeypatch):

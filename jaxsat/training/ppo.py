@@ -70,6 +70,11 @@ class PPOConfig:
     policy_hidden: tuple[int, ...] = (64, 64)
     value_hidden: tuple[int, ...] = (128, 128)
     activation: str = "swish"  # hidden-layer activation, a key of brax.training.networks.ACTIVATION
+    # training-time disturbances (jaxsat.plants.NoisyPlant around the CW plant; 0: none).
+    # Evaluation during and after training is noise-free.
+    train_accel_noise: float = 0.0  # m/s^2 per axis, held over each step
+    train_pos_noise: float = 0.0  # m per axis, observation noise
+    train_vel_noise: float = 0.0  # m/s per axis, observation noise
 
     def __post_init__(self):
         o = "PPOConfig"
@@ -104,6 +109,8 @@ class PPOConfig:
             if not v or not all(isinstance(h, int) and h > 0 for h in v):
                 raise ValueError(f"{o}.{f} must be a non-empty tuple of positive ints, got {v!r}")
 
+        for f in ("train_accel_noise", "train_pos_noise", "train_vel_noise"):
+            check_positive(o, f, getattr(self, f), allow_zero=True)
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"{o}.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
@@ -144,8 +151,9 @@ class PPOConfig:
 
 
 PRESETS: dict[str, PPOConfig] = {
-    # The shipped policy's recipe (docs/training.md).
-    "paper": PPOConfig(),
+    # The shipped policy's recipe (docs/training.md): the paper's PPO setup plus 0.5 m/s of
+    # velocity-observation noise while training (the lab's fed-back velocity is noisy).
+    "paper": PPOConfig(train_vel_noise=0.5),
     # Seconds: for tests and a quick check of the pipeline; learns nothing useful.
     "smoke": PPOConfig(
         num_timesteps=8 * 32 * 10 * 2,
@@ -333,7 +341,17 @@ def train_ppo(
 
     total = config.total_steps
     remaining_evals = max(0, (total - start_step) // config.eval_interval)
-    env = WaypointEnv(env_params)
+    env = eval_env = WaypointEnv(env_params)
+    if config.train_accel_noise or config.train_pos_noise or config.train_vel_noise:
+        from jaxsat.plants import NoisyPlant
+
+        noisy = NoisyPlant(
+            inner=env.plant,
+            accel_std=config.train_accel_noise,
+            pos_std=config.train_pos_noise,
+            vel_std=config.train_vel_noise,
+        )
+        env = WaypointEnv(env_params, plant=noisy)
     network_config = {
         "observation_size": env.observation_size,
         "action_size": env.action_size,
@@ -425,6 +443,7 @@ def train_ppo(
     with _pmap_consistent_replication():
         _, params, _ = ppo.train(
             environment=env,
+            eval_env=eval_env,
             num_timesteps=remaining_evals * config.eval_interval,
             num_evals=remaining_evals + 1,
             episode_length=env_params.max_steps,
