@@ -64,7 +64,13 @@ def levers(d):
     ]
 
 
-EDGE_GUSTS = (0.042, 0.043, 0.044, 0.045)  # sigma_h m/s^2; sigma_v = 3 sigma_h
+EDGE_GUSTS = (
+    0.035,
+    0.0375,
+    0.04,
+    0.0425,
+    0.045,
+)  # sigma_h m/s^2; sigma_v = --edge-vratio x sigma_h
 BAND = {"time_s": (1.285, 2.14), "distance_m": (1.46, 2.84), "delta_v": (3.38, 10.52)}
 
 
@@ -73,7 +79,7 @@ def in_band(r, ratio) -> bool:
     return r["targets_reached"] >= 4 and all(lo <= ratio[k] <= hi for k, (lo, hi) in BAND.items())
 
 
-def edge(policy, runs, seeds):
+def edge(policy, runs, seeds, gusts=EDGE_GUSTS, vratio=3.0):
     """Gust strength around the default x seeds, on evaluate.py's plants (SIM timing inside)."""
     from jaxsat.experiment import make_plant
 
@@ -83,14 +89,14 @@ def edge(policy, runs, seeds):
     rows = []
     for seed in seeds:
         base = means(run_scenario(experiment("exp1", "sim"), policy, runs=runs, seed=seed))
-        for h in EDGE_GUSTS:
-            plant = make_plant(sc, gust=dataclasses.replace(g, sigma_h=h, sigma_v=3 * h))
+        for h in gusts:
+            plant = make_plant(sc, gust=dataclasses.replace(g, sigma_h=h, sigma_v=vratio * h))
             r = means(run_scenario(sc, policy, runs=runs, seed=seed, plant=plant))
             ratio = {k: r[k] / base[k] for k in PAPER}
             ok = in_band(r, ratio)
             rows.append({"seed": seed, "sigma_h": h, **r, **ratio, "in_band": ok})
             print(
-                f"{seed:>4} {h:>6.4f}/{3 * h:.3f} {r['targets_reached']:>7.2f} "
+                f"{seed:>4} {h:>6.4f}/{vratio * h:.3f} {r['targets_reached']:>7.2f} "
                 f"{ratio['time_s']:>6.3f} {ratio['distance_m']:>6.3f} {ratio['delta_v']:>6.3f}"
                 f"  {'in' if ok else 'out'}",
                 flush=True,
@@ -209,12 +215,25 @@ def main(argv=None):
         default="single",
         help="single: one factor at a time; combos: gust strength x tau grid; levers: tracking"
         " gains, lag, drag, velocity window, noise, gust axis ratio; edge: gust strength"
-        " 0.042-0.045 x --seeds on evaluate.py's plants",
+        " 0.035-0.045 x --seeds on evaluate.py's plants",
     )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="for --stage edge")
+    ap.add_argument(
+        "--edge-gusts",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="H",
+        help=f"sigma_h values for --stage edge (sigma_v = --edge-vratio x sigma_h; default"
+        f" {EDGE_GUSTS})",
+    )
+    ap.add_argument(
+        "--edge-vratio", type=float, default=3.0, help="sigma_v / sigma_h for --stage edge"
+    )
+    ap.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
     a = ap.parse_args(argv)
 
-    policy = jaxsat.load_policy()
+    policy = jaxsat.load_policy(a.policy)
     sim = J2Plant()
     if a.figures:
         figures(policy, sim, a.figures, a.seed)
@@ -223,7 +242,7 @@ def main(argv=None):
         exp23(policy, sim, a.runs, a.seed, {})
         return
     if a.stage == "edge":
-        rows = edge(policy, a.runs, a.seeds)
+        rows = edge(policy, a.runs, a.seeds, a.edge_gusts or EDGE_GUSTS, a.edge_vratio)
         if a.json:
             with open(a.json, "w") as f:
                 json.dump({"runs": a.runs, "rows": rows}, f, indent=1)

@@ -154,8 +154,8 @@ class QuadParams:
 class GustParams:
     """Ornstein-Uhlenbeck gust acceleration per lab axis (propwash and lab air currents)."""
 
-    sigma_h: float = 0.045  # m/s^2, stationary std, horizontal axes (calibrated, docs/cps.md)
-    sigma_v: float = 0.135  # m/s^2, stationary std, vertical axis (propwash recirculation)
+    sigma_h: float = 0.04  # m/s^2, stationary std, horizontal axes (calibrated, docs/cps.md)
+    sigma_v: float = 0.12  # m/s^2, stationary std, vertical axis (propwash recirculation)
     tau: float = 0.5  # s, correlation time
 
     def __post_init__(self):
