@@ -72,3 +72,34 @@ class Plant(abc.ABC):
     def elapsed(self, state: Any) -> jax.Array:
         """Simulated time since init -> (), s."""
         return state.t
+
+
+class WrappedPlant(Plant):
+    """A plant around another one (``self.inner``) whose state pytree has an ``inner`` field.
+
+    The constants (n, dt, mass), the true state, its replacement and the elapsed time are the
+    inner plant's; subclasses add what they change (e.g. the lab, noise).
+    """
+
+    inner: Plant
+
+    @property
+    def n(self) -> float:
+        return self.inner.n
+
+    @property
+    def dt(self) -> float:
+        return self.inner.dt
+
+    @property
+    def mass(self) -> float:
+        return self.inner.mass
+
+    def true_state(self, state) -> jax.Array:
+        return self.inner.true_state(state.inner)
+
+    def with_true_state(self, state, rel):
+        return state.replace(inner=self.inner.with_true_state(state.inner, rel))
+
+    def elapsed(self, state) -> jax.Array:
+        return self.inner.elapsed(state.inner)

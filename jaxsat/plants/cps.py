@@ -47,7 +47,7 @@ from jaxsat.dynamics.quadrotor import (
     space_to_lab,
     tracking_command,
 )
-from jaxsat.plants.base import Plant
+from jaxsat.plants.base import Plant, WrappedPlant
 from jaxsat.validation import check_range
 
 __all__ = ["CPSPlant", "CPSState", "COUPLINGS"]
@@ -70,7 +70,7 @@ class CPSState:
 
 
 @dataclasses.dataclass(frozen=True)
-class CPSPlant(Plant):
+class CPSPlant(WrappedPlant):
     """Emulated hardware in the loop around an inner space plant (see the module docstring)."""
 
     inner: Plant
@@ -119,19 +119,6 @@ class CPSPlant(Plant):
                 raise ValueError(
                     f"{o}.mocap.{name} must be >= one lab sample (1/{self.lab_rate} s), got {val}"
                 )
-
-    # inner plant's constants ---------------------------------------------------------------
-    @property
-    def n(self) -> float:
-        return self.inner.n
-
-    @property
-    def dt(self) -> float:
-        return self.inner.dt
-
-    @property
-    def mass(self) -> float:
-        return self.inner.mass
 
     # lab timing ----------------------------------------------------------------------------
     @property
@@ -310,16 +297,6 @@ class CPSPlant(Plant):
         obs = self.inner.observe(state.inner)
         mask = self._mask(obs.shape[0])
         return jnp.where(mask[:, None], state.meas.astype(obs.dtype), obs)
-
-    def true_state(self, state: CPSState) -> jax.Array:
-        """Inner plant's Hill states (under state feedback: the measured states of emulated)."""
-        return self.inner.true_state(state.inner)
-
-    def with_true_state(self, state: CPSState, rel) -> CPSState:
-        return state.replace(inner=self.inner.with_true_state(state.inner, rel))
-
-    def elapsed(self, state: CPSState) -> jax.Array:
-        return self.inner.elapsed(state.inner)
 
     def lab_state(self, state: CPSState) -> jax.Array:
         """True quadrotor lab states (A, 6): position m, velocity m/s (lab frame)."""

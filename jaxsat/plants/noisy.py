@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxsat.plants.base import Plant
+from jaxsat.plants.base import Plant, WrappedPlant
 from jaxsat.plants.cw import CWPlant
 from jaxsat.validation import check_positive
 
@@ -35,7 +35,7 @@ class NoisyState:
 
 
 @dataclasses.dataclass(frozen=True)
-class NoisyPlant(Plant):
+class NoisyPlant(WrappedPlant):
     """Process noise (acceleration) and measurement noise (position, velocity) around ``inner``."""
 
     inner: Plant = CWPlant()
@@ -51,18 +51,6 @@ class NoisyPlant(Plant):
             raise ValueError(f"{o}.inner must be a Plant, got {type(self.inner).__name__}")
         for f in ("accel_std", "pos_std", "vel_std"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
-
-    @property
-    def n(self) -> float:
-        return self.inner.n
-
-    @property
-    def dt(self) -> float:
-        return self.inner.dt
-
-    @property
-    def mass(self) -> float:
-        return self.inner.mass
 
     def _error(self, key, like):
         std = jnp.asarray([self.pos_std] * 3 + [self.vel_std] * 3, like.dtype)
@@ -82,12 +70,3 @@ class NoisyPlant(Plant):
 
     def observe(self, state) -> jax.Array:
         return self.inner.observe(state.inner) + state.error
-
-    def true_state(self, state) -> jax.Array:
-        return self.inner.true_state(state.inner)
-
-    def with_true_state(self, state, rel):
-        return state.replace(inner=self.inner.with_true_state(state.inner, rel))
-
-    def elapsed(self, state) -> jax.Array:
-        return self.inner.elapsed(state.inner)
