@@ -64,13 +64,8 @@ def levers(d):
     ]
 
 
-EDGE_GUSTS = (
-    0.035,
-    0.0375,
-    0.04,
-    0.0425,
-    0.045,
-)  # sigma_h m/s^2; sigma_v = --edge-vratio x sigma_h
+# sigma_h m/s^2 of the edge stage; sigma_v = --edge-vratio x sigma_h
+EDGE_GUSTS = (0.035, 0.0375, 0.04, 0.0425, 0.045)
 BAND = {"time_s": (1.285, 2.14), "distance_m": (1.46, 2.84), "delta_v": (3.38, 10.52)}
 
 
