@@ -108,7 +108,7 @@ def bench_env(n: int, steps: int, repeats: int, policy: str = "mlp") -> float:
 
 def bench_rta(n: int, repeats: int) -> float:
     """Deputy filter solves/s: n two-deputy filter calls per timed run."""
-    from jaxsat.plants.cw import N_DEFAULT
+    from jaxsat.constants import N_DEFAULT
     from jaxsat.rta import RTAFilter
     from jaxsat.sharding import batch_mesh, shard_batch
 

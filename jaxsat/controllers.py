@@ -9,8 +9,8 @@ import dataclasses
 
 import jax.numpy as jnp
 
+from jaxsat.constants import DEPUTY_MASS, F_C, N_DEFAULT
 from jaxsat.dynamics.cw import cw_drift
-from jaxsat.plants.cw import N_DEFAULT
 from jaxsat.validation import check_positive
 
 __all__ = ["WaypointPD"]
@@ -29,8 +29,8 @@ class WaypointPD:
     k_p: float = 0.05
     k_v: float = 1.0
     v_max: float = 7.0
-    f_c: float = 1.0
-    mass: float = 1.0
+    f_c: float = F_C
+    mass: float = DEPUTY_MASS
     n: float = N_DEFAULT
     drift_ff: bool = True
 

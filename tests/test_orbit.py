@@ -6,12 +6,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _orbit_ref import MU, RE, gravity_np, hill_axes, hill_from_matrix, kepler_state
+from _orbit_ref import J2, MU, RE, gravity_np, hill_axes, hill_from_matrix, kepler_state
 
+from jaxsat import constants
+from jaxsat.dynamics import cw as cw_mod
 from jaxsat.dynamics import eci_to_hill, elements_to_eci, gravity_j2, hill_to_eci
 from jaxsat.dynamics import orbit as orbit_mod
-from jaxsat.dynamics.cw import MU_EARTH as CW_MU
-from jaxsat.plants.cw import R_EARTH as CW_RE
 
 
 def _random_positions(rng, n):
@@ -24,9 +24,16 @@ def _random_positions(rng, n):
     )
 
 
-def test_constants_agree_across_modules():
-    assert orbit_mod.MU_EARTH == CW_MU == MU
-    assert orbit_mod.R_EARTH == CW_RE == RE
+def test_earth_constants_match_egm96_and_the_500km_orbit():
+    """jaxsat.constants against the independent reference values and published figures."""
+    assert (constants.MU_EARTH, constants.R_EARTH, constants.J2_EARTH) == (MU, RE, J2)
+    # EGM96 normalized C20 = -4.84165371736e-4 (Lemoine et al. 1998): J2 = -sqrt(5) C20
+    assert constants.J2_EARTH == pytest.approx(-np.sqrt(5.0) * -4.84165371736e-4, rel=1e-7)
+    # a 500 km circular orbit has a period of 94.62 min
+    assert 2 * np.pi / constants.N_DEFAULT == pytest.approx(94.62 * 60.0, abs=1.0)
+    assert constants.N_DEFAULT == np.sqrt(MU / (RE + 500e3) ** 3)
+    # the dynamics modules re-export the same values (kept importable from there)
+    assert orbit_mod.MU_EARTH is constants.MU_EARTH and cw_mod.MU_EARTH is constants.MU_EARTH
 
 
 def test_gravity_matches_numpy_formula():

@@ -14,9 +14,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["cw_discretize", "cw_drift", "cw_matrices", "mean_motion"]
+from jaxsat.constants import MU_EARTH  # re-exported: jaxsat.dynamics.cw.MU_EARTH
 
-MU_EARTH = 3.986004418e14  # m^3/s^2 (EGM96 / WGS-84 GM)
+__all__ = ["cw_discretize", "cw_drift", "cw_matrices", "mean_motion"]
 
 
 def mean_motion(a_m: float, mu: float = MU_EARTH) -> float:

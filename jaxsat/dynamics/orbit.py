@@ -1,8 +1,7 @@
 """Two-body + J2 gravity in ECI, Hill (LVLH) frame conversions, orbital elements, RK4.
 
-Earth model (EGM96, NIMA TR8350.2 / Lemoine et al. 1998, NASA/TP-1998-206861):
-GM = 3.986004418e14 m^3/s^2, R_E = 6378136.3 m, J2 = -sqrt(5) C20 = 1.0826267e-3
-(normalized C20 = -4.84165371736e-4). J2 is zonal, so the field is axisymmetric about the ECI
+Earth model: EGM96 GM, R_E and J2 from ``jaxsat.constants`` (re-exported here as MU_EARTH,
+R_EARTH, J2_EARTH). J2 is zonal, so the field is axisymmetric about the ECI
 z axis and needs no Earth rotation: energy (with the J2 potential) and h_z are conserved.
 
 Hill frame H on the chief (standard LVLH): x radial outward, y along-track, z orbit normal.
@@ -17,6 +16,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+from jaxsat.constants import J2_EARTH, MU_EARTH, R_EARTH
 
 __all__ = [
     "MU_EARTH",
@@ -34,10 +35,6 @@ __all__ = [
     "rk4_step",
     "j2_relative_substeps",
 ]
-
-MU_EARTH = 3.986004418e14  # m^3/s^2, EGM96 GM
-R_EARTH = 6378136.3  # m, EGM96 equatorial radius
-J2_EARTH = 1.0826267e-3  # EGM96 J2 (dimensionless)
 
 
 def gravity_j2_xyz(x, y, z, mu=MU_EARTH, r_e=R_EARTH, j2=J2_EARTH):

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxsat.constants import F_C, R_C, V_C  # noqa: E402
 from jaxsat.experiment import METRICS  # noqa: E402
 
 __all__ = ["plot_run"]
@@ -37,7 +38,7 @@ def _until_done(traj, run=0):
     return {k: np.asarray(v[run][:T]) for k, v in traj.items()}
 
 
-def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=50.0, v_c=3.0, f_c=1.0):
+def plot_run(result: dict, scenario, path: str | Path, *, title: str, r_c=R_C, v_c=V_C, f_c=F_C):
     """Save a 3x3 panel PNG of run 0 of a ``run_scenario(..., trajectory=True)`` result."""
     tr = _until_done(result["trajectory"])
     t = tr["t"]
