@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsat.envs import WaypointEnv, WaypointParams
+from jaxsat.paper import TRAINING_BASELINE
 from jaxsat.rollout import episode_summaries, rollout_episodes
 
 __all__ = ["PAPER_BASELINE", "EXP1_LENGTH_M", "run_baseline", "format_baseline", "exp1_legs"]
@@ -27,17 +28,7 @@ EXP1_WAYPOINTS = ((300.0, 0.0, 0.0), (-300.0, 0.0, 0.0), (300.0, 0.0, 0.0), (-30
 EXP1_START = (-200.0, 0.0, 0.0)
 
 # Paper, training baseline over 50 random trials, and its Exp-1 "Training Baseline" column.
-PAPER_BASELINE = {
-    "trials": 50,
-    "success_rate": 1.0,
-    "time_s_mean": 168.82,
-    "time_s_sd": 59.95,
-    "distance_m_mean": 622.27,
-    "distance_m_sd": 303.72,
-    "path_ratio": 1.132,
-    "time_per_m": 0.307,
-    "column": {"time_s": 706.64, "distance_m": 2604.68, "delta_v": 82.59},
-}
+PAPER_BASELINE = TRAINING_BASELINE
 
 _CHUNK = 2048  # episodes per compiled rollout batch
 

@@ -23,10 +23,11 @@ import numpy as np
 
 import jaxsat
 from jaxsat.experiment import run_scenario
+from jaxsat.paper import cps_over_sim
 from jaxsat.plants import CPSPlant, J2Plant
 from jaxsat.scenarios import experiment
 
-PAPER = {"time_s": 1109.65 / 709.0, "distance_m": 4994.38 / 2639.55, "delta_v": 475.35 / 81.83}
+PAPER = cps_over_sim("exp1")  # the paper's Exp-1 CPS / SIM ratios
 KEYS = ("targets_reached", "time_s", "distance_m", "delta_v")
 
 

@@ -4,34 +4,12 @@ from __future__ import annotations
 
 import math
 
+from jaxsat.paper import EXPERIMENTS
+
 __all__ = ["PAPER", "TABLE_METRICS", "format_experiment_table", "percent_diff"]
 
 #: Paper (Lei et al. 2025), tables of Exp 1-3: targets, time s, distance m, delta-v m/s.
-PAPER = {
-    "exp1": {
-        "baseline": {
-            "targets_reached": 4,
-            "time_s": 706.64,
-            "distance_m": 2604.68,
-            "delta_v": 82.59,
-        },
-        "sim": {"targets_reached": 4, "time_s": 709.0, "distance_m": 2639.55, "delta_v": 81.83},
-        "cps": {"targets_reached": 4, "time_s": 1109.65, "distance_m": 4994.38, "delta_v": 475.35},
-    },
-    "exp2": {
-        "sim": {"targets_reached": 8, "time_s": 745.0, "distance_m": 5359.42, "delta_v": 167.89},
-        "cps": {"targets_reached": 8, "time_s": 1431.83, "distance_m": 8946.41, "delta_v": 874.61},
-    },
-    "exp3": {
-        "sim": {"targets_reached": 8, "time_s": 1296.0, "distance_m": 5167.28, "delta_v": 240.16},
-        "cps": {
-            "targets_reached": 8,
-            "time_s": 3418.32,
-            "distance_m": 18822.40,
-            "delta_v": 2025.92,
-        },
-    },
-}
+PAPER = EXPERIMENTS
 
 TABLE_METRICS = (
     ("targets_reached", "targets", "{:.2f}"),
