@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -99,16 +102,20 @@ def test_bad_design_is_refused_naming_the_culprit(design, needle):
     assert needle in str(e.value)
 
 
-def test_bad_design_file_via_cli(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def evaluate():
+    """evaluate.py as a module (its ``main(argv)`` is the CLI)."""
     import importlib.util
-    from pathlib import Path
 
     spec = importlib.util.spec_from_file_location(
         "evaluate", Path(__file__).parents[1] / "evaluate.py"
     )
-    evaluate = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(evaluate)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
+
+def test_bad_design_file_via_cli(tmp_path, capsys, evaluate):
     f = tmp_path / "bad.toml"
     f.write_text('name = "x"\n[factors]\nr_c = []\n')
     assert evaluate.main(["sweep", str(f)]) == 2
@@ -301,3 +308,130 @@ def test_batched_rta_gains_take_effect():
     i = 3  # point (r_c 70, v_c 3)
     for m in ("time_s", "distance_m", "delta_v", "min_chief_distance_m", "max_speed"):
         assert np.isclose(t[m][i], ref[m][0], rtol=1e-9, atol=0), m
+
+
+# --- the CLI: exit status and the summary figure of degenerate tables (issue 20) --------------
+# The CW plant is deterministic, so replicates without a varying factor give (numerically)
+# constant metrics: the case whose histogram ended the command with exit 2. Every CLI run
+# below has the same block shape and the stand-in policy, so they share one compiled program.
+CONC_TOML = 'name = "conc"\nscenario = "exp1"\nreplicates = {r}\n[factors]\nplant = "cw"\n'
+
+
+def _cli(evaluate, tmp, name, replicates, policy=pd_policy, patch=None):
+    """``evaluate.py sweep`` on the CONC design -> (exit status, stdout, stderr, out path)."""
+    import jaxsat
+
+    f = tmp / f"{name}.toml"
+    f.write_text(CONC_TOML.format(r=replicates))
+    out = tmp / f"{name}.parquet"
+    so, se = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(jaxsat, "load_policy", lambda path=None: policy)
+        if patch is not None:
+            patch(mp)
+        with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+            rc = evaluate.main(["sweep", str(f), "--out", str(out)])
+    return rc, so.getvalue(), se.getvalue(), out
+
+
+def _cli_lines(err: str) -> list[str]:
+    """The CLI's own messages on stderr (not the header or progress lines)."""
+    return [ln for ln in err.splitlines() if ln.startswith("evaluate.py:")]
+
+
+@pytest.fixture(scope="module")
+def conc(evaluate, tmp_path_factory):
+    return _cli(evaluate, tmp_path_factory.mktemp("conc"), "conc", 4)
+
+
+def test_constant_metrics_sweep_exits_0_with_its_figure(conc):
+    rc, out, err, path = conc
+    t = read_results(path)
+    assert t.column("run_id").to_pylist() == [0, 1, 2, 3]
+    for m in ("targets_reached", "time_s", "distance_m", "delta_v", "max_speed"):
+        v = np.asarray(t.column(m))
+        assert np.ptp(v) <= 1e-9 * max(1.0, abs(v[0])), m  # the case under test: no spread
+    assert rc == 0, err
+    assert _cli_lines(err) == []
+    fig = path.with_name("conc_summary.png")
+    assert f"wrote {fig}" in out and fig.stat().st_size > 10_000
+    # the summary: statistics over the finite values, with the number of runs they are over
+    assert "(4 runs)" in out.split("time_s:")[1].splitlines()[0]
+    assert "min_separation_m: no finite value (4 inf) (not applicable)" in out
+
+
+def test_one_run_sweep_exits_0_with_its_figure(evaluate, tmp_path):
+    rc, out, err, path = _cli(evaluate, tmp_path, "one", 1)
+    assert rc == 0, err
+    assert _cli_lines(err) == []
+    assert read_results(path).num_rows == 1
+    assert "1 run in" in out and "(1 run)" in out
+    assert path.with_name("one_summary.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "exc",
+    [
+        ValueError("Too many bins for data range. Cannot create 30 finite-sized bins."),
+        RuntimeError("no\ndisplay"),
+    ],
+)
+def test_figure_failure_after_a_complete_table_warns_once_and_exits_0(evaluate, tmp_path, exc):
+    import jaxsat.sweep.cli as cli
+
+    seen = []
+
+    def broken(table, design, path):
+        seen.append(table.num_rows)
+        raise exc
+
+    rc, out, err, path = _cli(
+        evaluate, tmp_path, "conc", 4, patch=lambda mp: mp.setattr(cli, "summary_figure", broken)
+    )
+    assert seen == [4]  # drawn (and failed) after the whole table was there
+    assert rc == 0, err
+    reason = " ".join(f"{type(exc).__name__}: {exc}".split())
+    assert _cli_lines(err) == [f"evaluate.py: warning: summary figure not written: {reason}"]
+    assert read_results(path).column("run_id").to_pylist() == [0, 1, 2, 3]
+    assert "wrote" not in out and not path.with_name("conc_summary.png").exists()
+
+
+def test_summary_figure_of_a_spread_below_bin_resolution(tmp_path, conc):
+    """Values a few ulps apart (what replicates of a deterministic plant give): a histogram
+    of them cannot have 30 finite-sized bins; the figure shows a marker instead."""
+    import pyarrow as pa
+
+    t = read_results(conc[3])
+    v = 15.943377360388274 + np.arange(t.num_rows) * 3.6e-15
+    with pytest.raises(ValueError, match="Too many bins"):
+        np.histogram(v, bins=30)
+    t = t.set_column(t.column_names.index("time_s"), "time_s", pa.array(v))
+    d = SweepDesign.from_dict({"name": "ulp", "scenario": "exp1", "factors": {"plant": "cw"}})
+    p = summary_figure(t, d, tmp_path / "ulp.png")
+    assert p.is_file() and p.stat().st_size > 10_000
+
+
+def test_non_finite_results_exit_3_naming_the_metric(evaluate, tmp_path):
+    def nan_policy(obs):
+        return pd_policy(obs) * jnp.nan
+
+    rc, out, err, path = _cli(evaluate, tmp_path, "nan", 1, policy=nan_policy)
+    assert rc == 3
+    assert read_results(path).num_rows == 1  # the table is kept
+    (line,) = _cli_lines(err)
+    assert line.startswith("evaluate.py: error: non-finite results")
+    assert "delta_v in 1/1 runs" in line and "max_speed in 1/1 runs" in line
+
+
+def test_interrupted_sweep_exits_130_saying_how_to_resume(evaluate, tmp_path):
+    import jaxsat.sweep.cli as cli
+
+    def interrupted(*a, **kw):
+        raise KeyboardInterrupt
+
+    rc, out, err, path = _cli(
+        evaluate, tmp_path, "int", 4, patch=lambda mp: mp.setattr(cli, "run_sweep", interrupted)
+    )
+    assert rc == 130
+    (line,) = _cli_lines(err)
+    assert "interrupted" in line and "resume" in line

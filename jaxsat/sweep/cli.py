@@ -11,7 +11,7 @@ import numpy as np
 
 from jaxsat.experiment import METRICS
 from jaxsat.sweep.design import SweepDesign, load_design
-from jaxsat.sweep.figure import summary_figure
+from jaxsat.sweep.figure import runs_label, summary_figure
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.run import run_sweep
 from jaxsat.sweep.store import _policy_fingerprint
@@ -37,26 +37,77 @@ def main(args) -> int:
     )
     policy = jaxsat.load_policy(args.policy)
     t0 = time.perf_counter()
-    table = run_sweep(
-        design,
-        policy,
-        out,
-        chunk=args.chunk,
-        policy_id=_policy_fingerprint(args.policy),
-        max_chunks=getattr(args, "max_chunks", None),
-    )
+    try:
+        table = run_sweep(
+            design,
+            policy,
+            out,
+            chunk=args.chunk,
+            policy_id=_policy_fingerprint(args.policy),
+            max_chunks=getattr(args, "max_chunks", None),
+        )
+    except KeyboardInterrupt:
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")  # end the progress line
+        print(
+            f"evaluate.py: interrupted: finished chunks are kept in {out}; "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
     el = time.perf_counter() - t0
     if table is None or table.num_rows < design.n_runs:
         n = 0 if table is None else table.num_rows
         print(f"{n:,}/{design.n_runs:,} runs written to {out}", file=sys.stderr)
         return 0
-    print(f"{table.num_rows:,} runs in {out} ({el:.1f} s this session)")
+    print(f"{runs_label(table.num_rows, table.num_rows)} in {out} ({el:.1f} s this session)")
+    for m in METRICS:
+        print(summary_line(m, table.column(m).to_numpy().astype(float)))
+    # the table is complete: nothing that goes wrong while drawing changes the exit status
+    try:
+        fig = summary_figure(table, design, out.with_name(out.stem + "_summary.png"))
+    except Exception as e:  # noqa: BLE001 - any drawing failure is reported, never fatal
+        reason = " ".join(f"{type(e).__name__}: {e}".split())
+        print(f"evaluate.py: warning: summary figure not written: {reason}", file=sys.stderr)
+    else:
+        if fig is not None:
+            print(f"wrote {fig}")
+    bad = nonfinite_counts(table)
+    if bad:
+        shown = ", ".join(f"{m} in {k:,}/{table.num_rows:,} runs" for m, k in bad.items())
+        print(f"evaluate.py: error: non-finite results ({out}): {shown}", file=sys.stderr)
+        return 3
+    return 0
+
+
+def not_applicable(metric: str, v: np.ndarray) -> np.ndarray:
+    """Values that mean "not applicable" rather than failed: a lone agent's separation (inf)."""
+    if metric == "min_separation_m":
+        return np.isposinf(v)
+    return np.zeros(v.shape, bool)
+
+
+def summary_line(metric: str, v: np.ndarray) -> str:
+    """Mean, SD, min and max of a metric over its finite values, and how many runs those are."""
+    ok = np.isfinite(v)
+    f = v[ok]
+    if f.size:
+        return (
+            f"{metric:>24}: mean {f.mean():12.4f}  sd {f.std():10.4f}  min {f.min():12.4f}  "
+            f"max {f.max():12.4f}  ({runs_label(f.size, v.size)})"
+        )
+    kinds = [("nan", np.isnan(v)), ("inf", np.isposinf(v)), ("-inf", np.isneginf(v))]
+    parts = ", ".join(f"{int(w.sum()):,} {name}" for name, w in kinds if w.any()) or "no runs"
+    na = " (not applicable)" if v.size and not_applicable(metric, v).all() else ""
+    return f"{metric:>24}: no finite value ({parts}){na}"
+
+
+def nonfinite_counts(table) -> dict[str, int]:
+    """{metric: runs where it is NaN or infinite}, leaving out "not applicable" values."""
+    out = {}
     for m in METRICS:
         v = table.column(m).to_numpy().astype(float)
-        v = v[np.isfinite(v)]
-        if v.size:
-            print(f"{m:>24}: mean {v.mean():12.4f}  sd {v.std():10.4f}  min {v.min():12.4f}")
-    fig = summary_figure(table, design, out.with_name(out.stem + "_summary.png"))
-    if fig is not None:
-        print(f"wrote {fig}")
-    return 0
+        k = int((~np.isfinite(v) & ~not_applicable(m, v)).sum())
+        if k:
+            out[m] = k
+    return out
