@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
+from jaxsat.loop import tree_where
 
 __all__ = ["WaypointGymEnv", "WaypointVectorEnv", "observation_space"]
 
@@ -136,14 +137,7 @@ class WaypointVectorEnv(VectorEnv):
 
         def step(state, action, key):
             s = jax.vmap(env.step)(state, action)
-            fresh = reset(key)
-            done = s.done > 0
-
-            def pick(new, old):
-                d = jnp.reshape(done, done.shape + (1,) * (old.ndim - 1))
-                return jnp.where(d, new, old)
-
-            return s, jax.tree.map(pick, fresh, s)
+            return s, tree_where(s.done > 0, reset(key), s)
 
         self._reset = jax.jit(reset)
         self._reset_to = jax.jit(jax.vmap(env.reset_to))

@@ -13,17 +13,9 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from jaxsat.loop import tree_where
+
 __all__ = ["rollout_episodes", "episode_summaries"]
-
-
-def _freeze(done, new, old):
-    """Per-env select: keep `old` where done (B,) else `new`."""
-
-    def sel(a, b):
-        d = jnp.reshape(done, done.shape + (1,) * (a.ndim - done.ndim))
-        return jnp.where(d, b, a)
-
-    return jax.tree.map(sel, new, old)
 
 
 @functools.partial(jax.jit, static_argnames=("env", "policy", "num_steps", "trajectory"))
@@ -48,7 +40,7 @@ def rollout_episodes(
         ended = state.done > 0
         action = policy(state.obs)
         nxt = step(state, action)
-        nxt = _freeze(ended, nxt, state)
+        nxt = tree_where(ended, state, nxt)  # finished episodes stay frozen
         out = None
         if trajectory:
             rel = jax.vmap(env.plant.true_state)(nxt.pipeline_state.plant)[:, 0]

@@ -172,10 +172,11 @@ def test_grid_is_the_full_factorial_in_row_major_order(small):
     # run 4 * 3 + r is point 3 = (scale 1.0, z offset 40): starts shifted, waypoints scaled
     base = small.base_scenario().arrays()
     i = int(np.nonzero(g.run_ids == 13)[0][0])
-    assert np.allclose(g.start[i], base["start"] + [0.0, 0.0, 40.0])
-    assert np.allclose(g.wps[i], base["waypoints"] * 1.0)
+    task = g.run(i)[2]
+    assert np.allclose(task.start[:, :3], base["start"] + [0.0, 0.0, 40.0])
+    assert np.allclose(task.waypoints, base["waypoints"] * 1.0)
     j = int(np.nonzero(g.run_ids == 0)[0][0])
-    assert np.allclose(g.wps[j], base["waypoints"] * 0.8)
+    assert np.allclose(g.run(j)[2].waypoints, base["waypoints"] * 0.8)
 
 
 def test_structural_factors_group_and_irrelevant_ones_do_not():
@@ -194,8 +195,10 @@ def test_structural_factors_group_and_irrelevant_ones_do_not():
     keys = {(g.key[1], g.key[2]): g for g in plan(d)}
     # cw x {off, on} (latency ignored) + sim x {off, on} x 2 latencies
     assert len(plan(d)) == 2 + 4
-    assert keys[("cw", True)].rta_names == ("r_c",) and keys[("cw", False)].rta_names == ()
-    assert len(keys[("cw", True)].run_ids) == 4  # 2 latencies x 2 r_c, one program
+    on, off = keys[("cw", True)], keys[("cw", False)]
+    assert {float(on.run(i)[1].params.r_c) for i in range(4)} == {40.0, 50.0}  # per-run data
+    assert off.run(0)[1] is None  # no filter with the RTA off
+    assert len(on.run_ids) == 4  # 2 latencies x 2 r_c, one program
 
 
 def test_random_design_is_seeded_and_in_range():

@@ -23,12 +23,12 @@ dataclasses are construction-time, validated).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range, check_vector
 
 __all__ = [
@@ -58,7 +58,7 @@ G0 = 9.80665  # m/s^2, standard gravity (sets the tilt-limited horizontal accele
 # ---------------------------------------------------------------------------------------------
 # Parameter sets (construction time, validated)
 # ---------------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
+@config(static=("scale", "axes", "signs", "size", "origin"))
 class LabFrame:
     """Space -> lab mapping and the lab volume.
 
@@ -111,9 +111,12 @@ class LabFrame:
         return np.array([s[0] / 2, s[1] / 2, s[2]])
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("thrust_lag", "drag", "feedforward"))
 class QuadParams:
-    """Quadrotor translational model and its position-tracking controller (lab frame, SI)."""
+    """Quadrotor translational model and its position-tracking controller (lab frame, SI).
+
+    Data: the gains and acceleration limits; static: thrust_lag and drag (the exact ZOH
+    discretization is built on the host from them) and feedforward."""
 
     thrust_lag: float = 0.07  # s, first-order lag commanded -> achieved acceleration (0: none)
     drag: float = 0.25  # 1/s, linear (rotor) drag
@@ -137,20 +140,20 @@ class QuadParams:
     @property
     def kp(self) -> np.ndarray:
         """Per lab axis position gains (3,), 1/s^2."""
-        return np.array([self.kp_h, self.kp_h, self.kp_v])
+        return jnp.stack([self.kp_h, self.kp_h, self.kp_v])
 
     @property
     def kd(self) -> np.ndarray:
         """Per lab axis velocity gains (3,), 1/s."""
-        return np.array([self.kd_h, self.kd_h, self.kd_v])
+        return jnp.stack([self.kd_h, self.kd_h, self.kd_v])
 
     @property
     def accel_h_max(self) -> float:
         """Tilt-limited horizontal acceleration, m/s^2."""
-        return G0 * math.tan(math.radians(self.tilt_max_deg))
+        return G0 * jnp.tan(jnp.deg2rad(self.tilt_max_deg))
 
 
-@dataclasses.dataclass(frozen=True)
+@config
 class GustParams:
     """Ornstein-Uhlenbeck gust acceleration per lab axis (propwash and lab air currents)."""
 
@@ -167,12 +170,14 @@ class GustParams:
     @property
     def sigma(self) -> np.ndarray:
         """Per lab axis stationary std (3,), m/s^2."""
-        return np.array([self.sigma_h, self.sigma_h, self.sigma_v])
+        return jnp.stack([self.sigma_h, self.sigma_h, self.sigma_v])
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("latency", "ctrl_vel_window", "feedback_vel_window"))
 class MocapParams:
-    """Motion capture and velocity estimation (samples at the lab rate)."""
+    """Motion capture and velocity estimation (samples at the lab rate).
+
+    Data: noise_std; static: the latency and windows (whole lab-sample counts)."""
 
     noise_std: float = 1.5e-4  # m, per-axis position noise (Vicon-class, ~0.15 mm)
     latency: float = 0.015  # s, capture-to-use latency (rounded to whole lab samples)
@@ -189,9 +194,9 @@ class MocapParams:
         )
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("enabled",))
 class SafetyParams:
-    """Lab safety filter (acts on the commanded lab acceleration)."""
+    """Lab safety filter (acts on the commanded lab acceleration). Data: every number."""
 
     wall_margin: float = 0.3  # m, filter boundary inside the lab walls
     separation: float = 0.4  # m, minimum quad-quad centre distance (physical)

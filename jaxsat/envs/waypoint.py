@@ -25,8 +25,10 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 from flax import struct
 
+from jaxsat.constants import DEPUTY_MASS, DT, F_C, N_DEFAULT, OBS_POSITION_SCALE
+from jaxsat.loop import ClosedLoop, Controller, LoopState, policy_input
 from jaxsat.plants.base import Plant
-from jaxsat.plants.cw import N_DEFAULT, CWPlant
+from jaxsat.plants.cw import CWPlant
 from jaxsat.validation import check_positive, check_vector
 
 __all__ = ["WaypointParams", "WaypointEnv", "EnvState"]
@@ -37,9 +39,9 @@ class WaypointParams:
     """Paper defaults for the training environment (SI units)."""
 
     n: float = N_DEFAULT  # chief mean motion, rad/s (500 km circular orbit)
-    dt: float = 1.0  # policy step, s
-    mass: float = 1.0  # deputy mass, kg
-    f_c: float = 1.0  # per-axis thrust bound, N
+    dt: float = DT  # policy step, s
+    mass: float = DEPUTY_MASS  # deputy mass, kg
+    f_c: float = F_C  # per-axis thrust bound, N
     alpha: float = 1e-3  # proximity reward weight
     beta: float = 1e-2  # progress reward weight, 1/m
     nu: float = 1e-2  # speed-penalty weight, s/m
@@ -53,7 +55,7 @@ class WaypointParams:
     position_bound: float = 1500.0  # m, out of bounds if any |dr_k| exceeds it
     start_scale: tuple[float, float, float] = (1.17, 2.5, 1.0)
     sample_half_width: float = 240.0  # m: x, y ~ U([-w, w]^3), dr = start_scale * x
-    obs_position_scale: float = 1000.0  # m
+    obs_position_scale: float = OBS_POSITION_SCALE  # m
     dtype: str = "float32"
 
     def __post_init__(self):
@@ -99,8 +101,9 @@ class EnvState:
 
     plant: object  # the plant's state pytree
     goal: jax.Array  # (3,) goal position, Hill frame, m
-    key: jax.Array  # plant noise key
-    t: jax.Array  # elapsed s
+    key: jax.Array  # key of the next plant step
+    acc: jax.Array  # (1, 3) measured acceleration over the last step, m/s^2
+    t: jax.Array  # elapsed s on the plant's clock
     distance: jax.Array  # path length so far, m
     delta_v: jax.Array  # sum |u|/m dt so far, m/s
     peak_speed: jax.Array  # max |dv| so far, m/s
@@ -109,7 +112,11 @@ class EnvState:
 
 
 class WaypointEnv(Env):
-    """brax Env of SPEC section 4 over any single-agent plant (CW by default)."""
+    """brax Env of SPEC section 4 over any single-agent plant (CW by default).
+
+    Reward and termination on top of the closed-loop step (``jaxsat.loop.ClosedLoop``): the
+    env's time is the plant's clock, a stochastic plant gets a fresh key every step.
+    """
 
     def __init__(self, params: WaypointParams | None = None, plant: Plant | None = None):
         self.params = params = params if params is not None else WaypointParams()
@@ -122,6 +129,10 @@ class WaypointEnv(Env):
                     f"{getattr(params, f)}"
                 )
         self.plant = plant
+        self.loop = ClosedLoop(
+            plant,
+            controller=Controller(f_c=params.f_c, obs_position_scale=params.obs_position_scale),
+        )
         self._dtype = jnp.dtype(params.dtype)
 
     # brax Env interface -------------------------------------------------------------------
@@ -159,15 +170,14 @@ class WaypointEnv(Env):
         start = jnp.asarray(start, dt)
         goal = jnp.asarray(goal, dt)
         rel0 = jnp.concatenate([start, jnp.zeros(3, dt)])[None]
-        k_init = key
-        if self.plant.stochastic:
-            k_init, key = jax.random.split(key)
-        pstate = self.plant.init(rel0, k_init)
+        ls = self.loop.init(rel0, key)
+        pstate = ls.plant
         zero = jnp.zeros((), dt)
         es = EnvState(
             plant=pstate,
             goal=goal,
-            key=key,
+            key=ls.key,
+            acc=ls.acc,
             t=zero,
             distance=zero,
             delta_v=zero,
@@ -185,14 +195,9 @@ class WaypointEnv(Env):
         es: EnvState = state.pipeline_state
         u = jnp.clip(jnp.asarray(action, dt), -1.0, 1.0)
         u = jnp.where(jnp.isfinite(u), u, 0.0)
-        thrust = u * p.f_c
-        key = k_step = es.key
-        if self.plant.stochastic:
-            key, k_step = jax.random.split(es.key)
-        prev = self.plant.true_state(es.plant)[0]
-        pstate = self.plant.step(es.plant, thrust[None], k_step)
-        rel = self.plant.true_state(pstate)[0]
-        t = es.t + p.dt
+        ls, si = self.loop.step(LoopState(es.plant, es.key, es.acc), u[None])
+        prev, rel = si.true_prev[0], si.true[0]
+        t = si.t.astype(dt)
 
         err_prev = jnp.linalg.norm(prev[:3] - es.goal)
         err = jnp.linalg.norm(rel[:3] - es.goal)
@@ -210,17 +215,18 @@ class WaypointEnv(Env):
         )
         done = success | oob | timeout
         es = EnvState(
-            plant=pstate,
+            plant=ls.plant,
             goal=es.goal,
-            key=key,
+            key=ls.key,
+            acc=ls.acc,
             t=t,
             distance=es.distance + jnp.linalg.norm(rel[:3] - prev[:3]),
-            delta_v=es.delta_v + jnp.linalg.norm(thrust) / p.mass * p.dt,
+            delta_v=es.delta_v + si.delta_v[0].astype(dt),
             peak_speed=jnp.maximum(es.peak_speed, speed),
             straight=es.straight,
             success=success.astype(dt),
         )
-        obs = self._obs(self.plant.observe(pstate)[0], es.goal)
+        obs = self._obs(si.meas[0], es.goal)
         info = dict(state.info)
         info["time_limit"] = timeout.astype(dt)
         info["out_of_bounds"] = oob.astype(dt)
@@ -236,7 +242,6 @@ class WaypointEnv(Env):
         )
 
     # helpers ---------------------------------------------------------------------------------
-    def _obs(self, rel: jax.Array, goal: jax.Array) -> jax.Array:
+    def _obs(self, meas: jax.Array, goal: jax.Array) -> jax.Array:
         """((dr - dr_g) / obs_position_scale, dv) -> (6,)."""
-        pos = (rel[:3] - goal) / self.params.obs_position_scale
-        return jnp.concatenate([pos, rel[3:]]).astype(self._dtype)
+        return policy_input(meas, goal, self.params.obs_position_scale, self._dtype)

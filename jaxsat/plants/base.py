@@ -11,11 +11,17 @@ A plant advances the Hill-frame relative states of ``n_agents`` deputies about t
     plant.elapsed(state) -> ()      simulated time, s
     plant.with_true_state(state, rel (A, 6)) -> state   overwrite the deputies' states
 
-Plants are frozen dataclasses (hashable: they are static arguments under jit) validated at
-construction. State is a pytree; batching over environments is ``jax.vmap`` outside. A plant
-never imports another plant. ``plant.n`` (rad/s) is the chief mean motion used by the CW drift
-model of the RTA filter; ``plant.dt`` is the nominal control period (s); ``plant.mass`` the
-deputy mass (kg); ``plant.stochastic`` says whether step/init use their key.
+Plants are ``jaxsat.params.config`` classes: frozen dataclasses validated at construction and
+pytrees whose numeric parameters are leaves (pass a plant to a jitted function as an ordinary
+argument: new values do not recompile; vmap it for per-run parameters) and whose structure
+(modes, loop counts) is static. State is a pytree; batching over environments is ``jax.vmap``
+outside. A plant never imports another plant. ``plant.n`` (rad/s) is the chief mean motion
+used by the CW drift model of the RTA filter; ``plant.dt`` is the nominal control period (s,
+static); ``plant.mass`` the deputy mass (kg).
+
+Randomness: ``plant.stochastic`` is True unless a plant declares itself deterministic (its
+step and init ignore their key). The closed loop (``jaxsat.loop``) hands a stochastic plant a
+fresh key every step, so a plant that draws random numbers cannot be given a stale one.
 """
 
 from __future__ import annotations
@@ -41,9 +47,9 @@ class Plant(abc.ABC):
     n: float
     dt: float
     mass: float
-    #: True when step/init draw random numbers from their key (noise, jitter); deterministic
-    #: plants skip key splitting in the hot loop.
-    stochastic = False
+    #: False only for plants whose step/init never use their key (they skip key splitting in
+    #: the hot loop); every other plant gets a fresh key per step from the closed loop.
+    stochastic = True
 
     @abc.abstractmethod
     def init(self, rel0: jax.Array, key: jax.Array) -> Any:

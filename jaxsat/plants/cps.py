@@ -21,7 +21,6 @@ imports another plant) and is used only through the Plant interface.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import jax
@@ -47,6 +46,7 @@ from jaxsat.dynamics.quadrotor import (
     space_to_lab,
     tracking_command,
 )
+from jaxsat.params import config
 from jaxsat.plants.base import Plant, WrappedPlant
 from jaxsat.validation import check_range
 
@@ -69,9 +69,14 @@ class CPSState:
     filter_frac: jax.Array  # (A,) fraction of the last step's substeps the lab filter acted
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("emulated", "coupling", "lab_rate", "frame", "velocity_source", "ideal_tracking"))
 class CPSPlant(WrappedPlant):
-    """Emulated hardware in the loop around an inner space plant (see the module docstring)."""
+    """Emulated hardware in the loop around an inner space plant (see the module docstring).
+
+    Data: the inner plant's data, the quadrotor gains and limits, the gusts, the capture noise
+    and the lab safety filter's numbers; static: the modes, the lab rate, the lab frame and
+    everything that sets a loop or buffer length (see the parameter classes).
+    """
 
     inner: Plant
     emulated: tuple[bool, ...] | None = None  # per deputy; None: all emulated

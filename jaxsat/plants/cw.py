@@ -2,29 +2,33 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxsat.dynamics.cw import cw_discretize, mean_motion
+from jaxsat.constants import DEPUTY_MASS, DT, N_DEFAULT
+from jaxsat.dynamics.cw import cw_discretize
+from jaxsat.params import config
 from jaxsat.plants.base import Plant, PlantState
 from jaxsat.validation import check_positive
 
-R_EARTH = 6378136.3  # m, EGM96
-N_DEFAULT = mean_motion(R_EARTH + 500e3)  # 500 km circular chief orbit, ~1.1068e-3 rad/s
 
-
-@dataclasses.dataclass(frozen=True)
+@config(static=("dt", "dtype"), derived_static=("phi", "gamma"))
 class CWPlant(Plant):
     """Linear CW plant: rel_{k+1} = Phi(dt) rel_k + Gamma(dt) u_k (exact ZOH, SPEC section 3).
 
-    Phi and Gamma are computed once in float64 and applied in ``dtype`` (float32 for training).
+    Phi and Gamma are computed on the host in float64 at construction (numpy, whatever JAX's
+    x64 setting) and applied in ``dtype`` (float32 for training) as compile-time constants:
+    n and mass are data for their other uses (the RTA's drift model, delta-v), but a new n, dt
+    or mass is a new program through the matrices (static). Deterministic: ``step`` ignores
+    its key.
     """
 
+    stochastic = False
+
     n: float = N_DEFAULT
-    dt: float = 1.0
-    mass: float = 1.0
+    dt: float = DT
+    mass: float = DEPUTY_MASS
     dtype: str = "float64"
 
     def __post_init__(self):
@@ -33,12 +37,17 @@ class CWPlant(Plant):
         check_positive("CWPlant", "mass", self.mass)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"CWPlant.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        phi, gamma = cw_discretize(self.n, self.dt, self.mass)
+        self._derive("phi", tuple(map(tuple, phi.tolist())))  # hashable: static aux data
+        self._derive("gamma", tuple(map(tuple, gamma.tolist())))
 
     @property
     def matrices(self):
         """(Phi (6,6), Gamma (6,3)) in the plant dtype."""
-        Phi, Gamma = cw_discretize(self.n, self.dt, self.mass)
-        return jnp.asarray(Phi, self.dtype), jnp.asarray(Gamma, self.dtype)
+        return (
+            jnp.asarray(np.asarray(self.phi), self.dtype),
+            jnp.asarray(np.asarray(self.gamma), self.dtype),
+        )
 
     def init(self, rel0, key=None):
         rel0 = jnp.asarray(rel0, self.dtype)

@@ -10,13 +10,11 @@ hold).
 
 from __future__ import annotations
 
-import dataclasses
-import math
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxsat.constants import CHIEF_ALTITUDE, CHIEF_INCLINATION_DEG, DEPUTY_MASS
 from jaxsat.dynamics.orbit import (
     J2_EARTH,
     MU_EARTH,
@@ -26,6 +24,7 @@ from jaxsat.dynamics.orbit import (
     hill_to_eci_rel,
     j2_relative_substeps,
 )
+from jaxsat.params import config, require_x64
 from jaxsat.plants.base import Plant
 from jaxsat.plants.timing import Timing, timed_tick
 from jaxsat.validation import check_positive, check_range
@@ -33,7 +32,7 @@ from jaxsat.validation import check_positive, check_range
 __all__ = ["ChiefOrbit", "J2Plant", "J2State"]
 
 
-@dataclasses.dataclass(frozen=True)
+@config
 class ChiefOrbit:
     """Chief classical elements: a (m), e, inclination/RAAN/argument of perigee/true anomaly (deg).
 
@@ -41,9 +40,9 @@ class ChiefOrbit:
     raan_deg, argp_deg, nu_deg in [-360, 360].
     """
 
-    a: float = R_EARTH + 500e3
+    a: float = R_EARTH + CHIEF_ALTITUDE
     e: float = 0.0
-    inc_deg: float = 51.6
+    inc_deg: float = CHIEF_INCLINATION_DEG
     raan_deg: float = 0.0
     argp_deg: float = 0.0
     nu_deg: float = 0.0
@@ -61,11 +60,12 @@ class ChiefOrbit:
             )
 
     def eci_state(self, mu: float = MU_EARTH) -> jax.Array:
-        """Chief ECI state (6,) float64, m and m/s."""
-        rad = math.radians
+        """Chief ECI state (6,) float64, m and m/s (elements may be traced)."""
+        f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
+        rad = lambda v: jnp.deg2rad(f64(v))  # noqa: E731
         return elements_to_eci(
-            jnp.float64(self.a),
-            jnp.float64(self.e),
+            f64(self.a),
+            f64(self.e),
             rad(self.inc_deg),
             rad(self.raan_deg),
             rad(self.argp_deg),
@@ -87,18 +87,19 @@ class J2State:
     last_dv: jax.Array
 
 
-@dataclasses.dataclass(frozen=True)
+@config
 class J2Plant(Plant):
     """Two-body + J2 plant with asynchronous control timing (SPEC section 3, "LINCS SIM").
 
     ``n`` is the chief's Keplerian mean motion sqrt(mu/a^3) (rad/s; the RTA's CW drift model),
     ``dt`` the nominal policy period (s), ``mass`` the deputy mass (kg). ``j2 = 0`` gives pure
-    two-body dynamics.
+    two-body dynamics. Computes in float64: needs ``jax_enable_x64`` (it raises otherwise).
+    Data: the orbit elements, mass, mu, r_e, j2 and the timing's jitter and latency.
     """
 
     orbit: ChiefOrbit = ChiefOrbit()
     timing: Timing = Timing()
-    mass: float = 1.0
+    mass: float = DEPUTY_MASS
     mu: float = MU_EARTH
     r_e: float = R_EARTH
     j2: float = J2_EARTH
@@ -116,7 +117,7 @@ class J2Plant(Plant):
     @property
     def n(self) -> float:
         """Chief mean motion sqrt(mu / a^3), rad/s."""
-        return math.sqrt(self.mu / self.orbit.a**3)
+        return (self.mu / self.orbit.a**3) ** 0.5
 
     @property
     def dt(self) -> float:
@@ -125,6 +126,7 @@ class J2Plant(Plant):
 
     def init(self, rel0, key=None) -> J2State:
         """State from deputies' Hill relative states rel0 (A, 6); no thrust held, t = 0."""
+        require_x64("J2Plant")
         rel0 = jnp.asarray(rel0, jnp.float64)
         chief = self.orbit.eci_state(self.mu)
         zero = jnp.zeros((), jnp.float64)
@@ -146,6 +148,7 @@ class J2Plant(Plant):
 
     def step(self, state: J2State, thrust, key=None) -> J2State:
         """One policy tick under Hill thrust (A, 3) N; takes effect after the latency."""
+        require_x64("J2Plant")
         thrust = jnp.asarray(thrust, jnp.float64)
         t0 = state.t
         new, duration = timed_tick(self.timing, self.advance, state, state.u_held, thrust, key)

@@ -14,13 +14,13 @@ inner one exactly (the draws are still made).
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxsat.params import config
 from jaxsat.plants.base import Plant, WrappedPlant
 from jaxsat.plants.cw import CWPlant
 from jaxsat.validation import check_positive
@@ -34,16 +34,16 @@ class NoisyState:
     error: jax.Array
 
 
-@dataclasses.dataclass(frozen=True)
+@config
 class NoisyPlant(WrappedPlant):
-    """Process noise (acceleration) and measurement noise (position, velocity) around ``inner``."""
+    """Process noise (acceleration) and measurement noise (position, velocity) around ``inner``.
+
+    Data: the three standard deviations (and the inner plant's data)."""
 
     inner: Plant = CWPlant()
     accel_std: float = 0.0  # m/s^2 per axis, held over each control period
     pos_std: float = 0.0  # m per axis, measurement noise
     vel_std: float = 0.0  # m/s per axis, measurement noise
-
-    stochastic = True
 
     def __post_init__(self):
         o = "NoisyPlant"
@@ -53,7 +53,7 @@ class NoisyPlant(WrappedPlant):
             check_positive(o, f, getattr(self, f), allow_zero=True)
 
     def _error(self, key, like):
-        std = jnp.asarray([self.pos_std] * 3 + [self.vel_std] * 3, like.dtype)
+        std = jnp.repeat(jnp.stack([self.pos_std, self.vel_std]), 3).astype(like.dtype)
         return std * jax.random.normal(key, like.shape, like.dtype)
 
     def init(self, rel0, key):

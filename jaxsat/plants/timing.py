@@ -15,12 +15,12 @@ synchronous plant. Generic over plants: any plant with ``advance(state, thrust, 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax
 import jax.numpy as jnp
 
+from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
 
 __all__ = ["Timing", "timed_tick"]
@@ -32,12 +32,14 @@ def _ceil_div(x: float, h: float) -> int:
     return max(0, math.ceil(x / h - _EPS)) if x > 0 else 0
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("substep", "period"), derived_static=("n_hold", "n_new"))
 class Timing:
     """Control-loop timing, seconds: plant substep, policy period, +-jitter half-width, latency.
 
     Ranges: substep in (0, period]; period > 0; jitter in [0, period); latency in
     [0, period - jitter] (an action always takes effect within its own tick).
+    Data: jitter, latency; static: substep, period and the substep counts n_hold, n_new
+    derived from them (timings with equal counts share one compiled program).
     """
 
     substep: float = 0.1
@@ -50,23 +52,18 @@ class Timing:
         check_range("Timing", "substep", self.substep, 0.0, self.period, closed=(False, True))
         check_range("Timing", "jitter", self.jitter, 0.0, self.period, closed=(True, False))
         check_range("Timing", "latency", self.latency, 0.0, self.period - self.jitter)
-
-    @property
-    def n_hold(self) -> int:
-        """Substeps with the previous action held, per tick (static)."""
-        return _ceil_div(self.latency, self.substep)
-
-    @property
-    def n_new(self) -> int:
-        """Substeps with the new action, per tick (static)."""
-        return max(1, _ceil_div(self.period + self.jitter - self.latency, self.substep))
+        # substeps with the previous action held / with the new action, per tick (static)
+        self._derive("n_hold", _ceil_div(self.latency, self.substep))
+        self._derive(
+            "n_new", max(1, _ceil_div(self.period + self.jitter - self.latency, self.substep))
+        )
 
     def draw_duration(self, key, dtype=jnp.float64) -> jax.Array:
-        """Tick duration T_k = period + jitter * U(-1, 1) -> () s (key unused without jitter)."""
-        if self.jitter == 0.0:
-            return jnp.asarray(self.period, dtype)
+        """Tick duration T_k = period + jitter * U(-1, 1) -> () s (exactly period at jitter 0)."""
         if key is None:
-            raise ValueError("Timing.jitter > 0 needs a PRNG key for every step")
+            if isinstance(self.jitter, (int, float)) and self.jitter == 0.0:
+                return jnp.asarray(self.period, dtype)
+            raise ValueError("Timing.jitter may be > 0: step needs a PRNG key every tick")
         w = jax.random.uniform(key, (), dtype, minval=-1.0, maxval=1.0)
         return jnp.asarray(self.period, dtype) + self.jitter * w
 

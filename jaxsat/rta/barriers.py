@@ -21,12 +21,13 @@ unused row is inert padding (G = 0, h = -1: 0 >= -1 always holds), so shapes are
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import jax.numpy as jnp
 
+from jaxsat.constants import A_C, DEPUTY_MASS, DT, F_C, R_C, V_C
 from jaxsat.dynamics.cw import cw_drift
+from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
 
 __all__ = [
@@ -45,7 +46,7 @@ __all__ = [
 INERT_H = -1.0  # h of a padding row (G = 0): never active
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("roundabout", "discrete_speed"))
 class RTAParams:
     """RTA filter parameters (SI). Defaults: SPEC section 5 / the paper's Table (r_c .. f_c).
 
@@ -55,18 +56,19 @@ class RTAParams:
     beta (N) along z_hat x d_hat for each obstacle within bias_range * r_c; discrete_speed:
     second pass with the discrete-time speed row. roundabout=False, discrete_speed=False is the
     paper's pure filter. active_tol (N): |u - u_nom| above it counts as an intervention.
+    Data: every number; static: roundabout and discrete_speed (they add or drop a pass).
     """
 
-    r_c: float = 50.0
-    v_c: float = 3.0
-    a_c: float = 1.732
-    f_c: float = 1.0
-    mass: float = 1.0
+    r_c: float = R_C
+    v_c: float = V_C
+    a_c: float = A_C
+    f_c: float = F_C
+    mass: float = DEPUTY_MASS
     g0: float = 0.1
     g1: float = 0.3
     g2: float = 0.5
     gamma3: float = 1e6
-    dt: float = 1.0
+    dt: float = DT
     roundabout: bool = True
     beta: float = 0.5
     bias_range: float = 2.0

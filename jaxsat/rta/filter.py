@@ -22,13 +22,12 @@ nominal, still filtered against every finite obstacle; both are flagged in info.
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from jaxsat.dynamics.cw import cw_drift
+from jaxsat.params import config, require_x64
 from jaxsat.rta.barriers import (
     RTAParams,
     discrete_speed_row,
@@ -67,13 +66,15 @@ def _all_finite(x, axis=-1):
     return jnp.all(jnp.isfinite(x), axis=axis)
 
 
-@dataclasses.dataclass(frozen=True)
+@config(static=("qp_iters", "qp_iters_second", "early_exit"))
 class RTAFilter:
     """Batched minimum-intervention CBF filter; call as filter(rel, acc, nominal, n).
 
     params: RTAParams; qp_iters / qp_iters_second: Newton iteration caps of the first and the
     (warm-started) discrete-time speed pass; early_exit: stop each QP once its active set is
     self-consistent (exact minimiser; False: always run the full count, fixed work).
+    A pytree: the RTAParams numbers are data (vmappable, no recompile), the rest static.
+    Computes in float64: needs ``jax_enable_x64`` (it raises otherwise).
     """
 
     params: RTAParams = RTAParams()
@@ -94,6 +95,7 @@ class RTAFilter:
     def __call__(self, rel, acc, nominal, n):
         """(rel (A,6) Hill states, acc (A,3) measured m/s^2, nominal (A,3) N, n rad/s)
         -> (thrust (A,3) N in the actuator box, RTAInfo)."""
+        require_x64("RTAFilter")
         p = self.params
         rel = jnp.asarray(rel, jnp.float64)
         acc = jnp.asarray(acc, jnp.float64)

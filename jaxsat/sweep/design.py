@@ -11,67 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.scenarios import EXPERIMENTS, PLANTS, Scenario, load_scenario
+from jaxsat.scenarios import EXPERIMENTS, Scenario, load_scenario
 from jaxsat.validation import read_mapping_file
 
 DEFAULT_BLOCK = 512  # runs per vmapped block (per device): bounds working memory
 DEFAULT_CHUNK = 2048  # target runs per chunk (unit of progress and of writing)
 
 
-# --- factors ----------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
-class Factor:
-    """A sweep factor: value kind, what it acts on, and whether it is a per-run array input."""
-
-    name: str
-    kind: str  # "float" | "int" | "bool" | "choice"
-    target: str  # "scenario" | "rta" | "timing" | "cps" | "geometry"
-    batched: bool  # per-run array input of one program; else groups runs into programs
-    doc: str
-    choices: tuple = ()
-    field: str = ""  # the attribute set on the target object (default: name)
-
-    @property
-    def attr(self) -> str:
-        return self.field or self.name
-
-
-def _f(name, kind, target, batched, doc, choices=(), field=""):
-    return Factor(name, kind, target, batched, doc, tuple(choices), field)
-
-
-FACTORS: dict[str, Factor] = {
-    f.name: f
-    for f in (
-        _f("experiment", "choice", "scenario", False, "base experiment", sorted(EXPERIMENTS)),
-        _f("plant", "choice", "scenario", False, "plant kind", PLANTS),
-        _f("rta", "bool", "scenario", False, "RTA filter on/off"),
-        _f("waypoint_timeout", "float", "scenario", False, "s per waypoint task"),
-        _f("roundabout", "bool", "rta", False, "RTA roundabout bias on/off"),
-        _f("discrete_speed", "bool", "rta", False, "RTA discrete-time speed pass on/off"),
-        _f("r_c", "float", "rta", True, "RTA collision radius, m"),
-        _f("v_c", "float", "rta", True, "RTA speed limit, m/s"),
-        _f("a_c", "float", "rta", True, "RTA acceleration limit, m/s^2"),
-        _f("g0", "float", "rta", True, "collision HOCBF gain g0, 1/s"),
-        _f("g1", "float", "rta", True, "collision HOCBF gain g1, 1/s"),
-        _f("g2", "float", "rta", True, "speed CBF gain g2, 1/s"),
-        _f("gamma3", "float", "rta", True, "QP slack penalty"),
-        _f("beta", "float", "rta", True, "roundabout bias, N"),
-        _f("substep", "float", "timing", False, "plant integration substep, s"),
-        _f("jitter", "float", "timing", False, "policy period jitter half-width, s"),
-        _f("latency", "float", "timing", False, "policy compute latency, s"),
-        _f("gust_sigma_h", "float", "cps", False, "lab gust std, horizontal, m/s^2", (), "sigma_h"),
-        _f("gust_sigma_v", "float", "cps", False, "lab gust std, vertical, m/s^2", (), "sigma_v"),
-        _f("gust_tau", "float", "cps", False, "lab gust correlation time, s", (), "tau"),
-        _f("mocap_noise_std", "float", "cps", False, "capture noise, m", (), "noise_std"),
-        _f("mocap_latency", "float", "cps", False, "capture latency, s", (), "latency"),
-        _f("waypoint_scale", "float", "geometry", True, "factor on every waypoint"),
-        _f("start_offset_x", "float", "geometry", True, "added to every start x, m"),
-        _f("start_offset_y", "float", "geometry", True, "added to every start y, m"),
-        _f("start_offset_z", "float", "geometry", True, "added to every start z, m"),
-        _f("acceptance_radius", "float", "geometry", True, "waypoint acceptance radius, m"),
-    )
-}
+from jaxsat.sweep.factors import FACTORS, Factor  # noqa: E402
 
 
 def _check_value(fname: str, f: Factor, v):

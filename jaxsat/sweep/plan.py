@@ -1,16 +1,27 @@
-"""Plans: the runs of a design grouped into compiled programs, with each group's plant."""
+"""Plans: every run of a design as data (plant, filter, task), grouped into compiled programs.
+
+Each design point gets its scenario (geometry), its plant (the registry preset with the plant
+factors applied) and its RTA filter (RTAParams with the RTA factors), all validated on the
+host. Runs whose (plant, filter, task) pytrees have the same structure share one program: the
+structure is the pytree definition (static fields, counts), so a factor that is data never
+splits a group. Within a group, a leaf equal in every run is passed once; a leaf that varies is
+a per-run input (``Group.leaves``).
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
+import jax
 import numpy as np
 
-from jaxsat.experiment import make_filter, make_plant
+from jaxsat.experiment import make_plant, scenario_task
+from jaxsat.loop import horizon_steps
+from jaxsat.params import replace
 from jaxsat.scenarios import AgentSpec, Scenario
-from jaxsat.sweep.design import FACTORS, Factor, SweepDesign, expand
+from jaxsat.sweep.design import SweepDesign, expand
+from jaxsat.sweep.factors import FACTORS, Factor, plant_path
 
 _GEOMETRY_DEFAULTS = {
     "waypoint_scale": 1.0,
@@ -24,31 +35,48 @@ def _applies(f: Factor, plant: str, rta: bool) -> bool:
     """Whether factor f acts on a run with this plant and RTA setting."""
     if f.target == "rta":
         return rta
-    if f.target == "timing":
-        return plant in ("sim", "cps")
-    if f.target == "cps":
-        return plant == "cps"
+    if f.target in ("timing", "orbit", "cps"):
+        return plant_path(f, plant) is not None
     return True
 
 
 @dataclasses.dataclass
 class Group:
-    """Runs sharing one compiled program: static settings + per-run arrays."""
+    """Runs sharing one compiled program.
+
+    treedef: structure of the per-run ``(plant, rta, task)`` pytree; const: its leaves that are
+    equal in every run of the group (None where they vary); table: for the varying leaves, the
+    values of each distinct variant stacked (U, ...) (None where constant); variant (R,) the
+    variant of each run; run_ids (R,) ascending; num_steps the static loop length.
+    """
 
     key: tuple
     scenario: Scenario
-    plant: Any
-    rta: Any
-    rta_names: tuple[str, ...]
-    run_ids: np.ndarray  # (R,) int64, ascending
-    start: np.ndarray  # (R, A, 3)
-    wps: np.ndarray  # (R, A, W, 3)
-    acc: np.ndarray  # (R,)
-    rta_vals: np.ndarray  # (R, len(rta_names))
+    run_ids: np.ndarray
+    variant: np.ndarray
+    treedef: Any
+    const: tuple
+    table: tuple
+    num_steps: int
 
     @property
     def n_steps(self) -> int:
-        return int(math.ceil(self.scenario.horizon_s / self.plant.dt * 1.25)) + 10
+        return self.num_steps
+
+    @property
+    def batched_mask(self) -> tuple[bool, ...]:
+        return tuple(t is not None for t in self.table)
+
+    def run(self, i: int):
+        """(plant, rta filter or None, WaypointTask) of the run at position i of the group."""
+        v = self.variant[i]
+        leaves = [c if t is None else t[v] for c, t in zip(self.const, self.table, strict=True)]
+        return jax.tree.unflatten(self.treedef, leaves)
+
+    def leaves(self, idx: np.ndarray) -> list[np.ndarray]:
+        """The varying leaves of the runs at positions idx of the group, stacked (len(idx), ...)."""
+        v = self.variant[idx]
+        return [t[v] for t in self.table if t is not None]
 
 
 def _wrap(factor_names, err: ValueError, values: dict):
@@ -56,131 +84,143 @@ def _wrap(factor_names, err: ValueError, values: dict):
     return ValueError(f"sweep factor(s) {shown}: {err}")
 
 
-def _build_plant(scenario: Scenario, vals: dict):
-    """The plant of a group, timing and lab noise from the factor values."""
-    from jaxsat.dynamics.quadrotor import GustParams, MocapParams
-    from jaxsat.plants.j2 import J2Plant
-    from jaxsat.plants.timing import Timing
-
-    if scenario.plant == "cw":
-        return make_plant(scenario)
-    t_kw = {k: vals[k] for k in ("substep", "jitter", "latency") if k in vals}
+def _geometry(base: Scenario, vals: dict, names) -> Scenario:
+    scale, dx, dy, dz = (vals.get(k, d) for k, d in _GEOMETRY_DEFAULTS.items())
+    acc = vals.get("acceptance_radius", base.acceptance_radius)
+    tmo = vals.get("waypoint_timeout", base.waypoint_timeout)
+    off = np.array([dx, dy, dz])
     try:
-        timing = Timing(**t_kw)
-    except ValueError as e:
-        raise _wrap(t_kw, e, vals) from None
-    if scenario.plant == "sim":
-        return make_plant(scenario, timing=timing)
-    g_kw = {
-        FACTORS[k].attr: vals[k] for k in ("gust_sigma_h", "gust_sigma_v", "gust_tau") if k in vals
-    }
-    m_kw = {FACTORS[k].attr: vals[k] for k in ("mocap_noise_std", "mocap_latency") if k in vals}
-    cps_names = [k for k in vals if FACTORS[k].target == "cps"]
-    try:
-        return make_plant(
-            scenario,
-            inner=J2Plant(timing=timing),
-            gust=GustParams(**g_kw),
-            mocap=MocapParams(**m_kw),
+        if scale <= 0:
+            raise ValueError(f"waypoint_scale must be > 0, got {scale!r}")
+        agents = tuple(
+            AgentSpec(
+                tuple(np.asarray(a.start) + off),
+                tuple(tuple(np.asarray(w) * scale) for w in a.waypoints),
+                a.emulated,
+            )
+            for a in base.agents
         )
+        return base.replace(agents=agents, acceptance_radius=acc, waypoint_timeout=tmo)
     except ValueError as e:
-        raise _wrap(cps_names + list(t_kw), e, vals) from None
+        gnames = [k for k in names if FACTORS[k].target in ("geometry",) or k == "waypoint_timeout"]
+        raise _wrap(gnames, e, vals) from None
+
+
+def _plant(scen: Scenario, live: dict):
+    over = {plant_path(FACTORS[k], scen.plant): v for k, v in live.items()}
+    over = {p: v for p, v in over.items() if p is not None}
+    try:
+        plant = make_plant(scen)
+        for path, v in over.items():
+            plant = replace(plant, path, v)
+        return plant
+    except ValueError as e:
+        names = [k for k in live if plant_path(FACTORS[k], scen.plant) is not None]
+        raise _wrap(names, e, live) from None
+
+
+def _filter(live: dict):
+    from jaxsat.rta import RTAFilter, RTAParams
+
+    kw = {FACTORS[k].attr: v for k, v in live.items() if FACTORS[k].target == "rta"}
+    try:
+        return RTAFilter(RTAParams(**kw))
+    except ValueError as e:
+        raise _wrap(list(kw), e, live) from None
 
 
 def plan(design: SweepDesign) -> list[Group]:
     """Validate every design point and group the runs into programs (in run-id order)."""
-    from jaxsat.rta import RTAParams
-
     pts = expand(design)
     names = design.factor_names
     R = design.replicates
-    n_pts = design.n_points
+    cache: dict[tuple, Any] = {}  # (what, values) -> validated object
+
+    def cached(what, key, make):
+        k = (what, key)
+        if k not in cache:
+            cache[k] = make()
+        return cache[k]
+
     groups: dict[tuple, dict] = {}
-    scen_cache: dict[tuple, Scenario] = {}
-    rta_checked: set = set()
-    for p in range(n_pts):
+    for p in range(design.n_points):
         vals = {k: pts[k][p] for k in names}
         exp = vals.get("experiment")
-        base = design.base_scenario(exp) if exp is not None else design.base_scenario()
-        plant = vals.get("plant", base.plant)
-        rta = vals.get("rta", base.rta)
-        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], plant, rta)}
-        static = tuple((k, live[k]) for k in names if k in live and not FACTORS[k].batched)
-        gkey = (exp, plant, rta) + static
-        if rta:
-            rkey = tuple((k, live[k]) for k in names if k in live and FACTORS[k].target == "rta")
-            if rkey not in rta_checked:
-                try:
-                    RTAParams(**{FACTORS[k].attr: v for k, v in rkey})
-                except ValueError as e:
-                    raise _wrap([k for k, _ in rkey], e, vals) from None
-                rta_checked.add(rkey)
-        geo = tuple(vals.get(k, d) for k, d in _GEOMETRY_DEFAULTS.items()) + (
-            vals.get("acceptance_radius", base.acceptance_radius),
-        )
-        skey = (exp,) + geo
-        if skey not in scen_cache:
-            scale, dx, dy, dz, acc = geo
-            off = np.array([dx, dy, dz])
+        base = cached("base", exp, lambda e=exp: design.base_scenario(e))
+        plant_kind = vals.get("plant", base.plant)
+        rta_on = vals.get("rta", base.rta)
+        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], plant_kind, rta_on)}
+
+        def scen_make(base=base, live=live, plant_kind=plant_kind, rta_on=rta_on):
             try:
-                if scale <= 0:
-                    raise ValueError(f"waypoint_scale must be > 0, got {scale!r}")
-                agents = tuple(
-                    AgentSpec(
-                        tuple(np.asarray(a.start) + off),
-                        tuple(tuple(np.asarray(w) * scale) for w in a.waypoints),
-                        a.emulated,
-                    )
-                    for a in base.agents
-                )
-                scen_cache[skey] = base.replace(agents=agents, acceptance_radius=acc)
+                s = base.replace(plant=plant_kind, rta=rta_on)
             except ValueError as e:
-                gnames = [k for k in names if FACTORS[k].target == "geometry"]
-                raise _wrap(gnames, e, vals) from None
-        g = groups.setdefault(gkey, {"points": [], "scen": [], "live": live, "base": base})
-        g["points"].append(p)
-        g["scen"].append(scen_cache[skey])
+                raise _wrap(["plant", "rta"], e, live) from None
+            return _geometry(s, live, names)
+
+        geo_key = tuple(
+            (k, live[k])
+            for k in names
+            if k in live and FACTORS[k].target in ("geometry", "scenario")
+        )
+        skey = (exp, plant_kind, rta_on) + geo_key
+        scen = cached("scen", skey, scen_make)
+        pl_key = (exp, plant_kind) + tuple(
+            (k, live[k])
+            for k in names
+            if k in live and FACTORS[k].target in ("timing", "orbit", "cps")
+        )
+        plant = cached(
+            "plant",
+            pl_key,
+            lambda s=scen, lv=live: _plant(
+                s, {k: v for k, v in lv.items() if FACTORS[k].target in ("timing", "orbit", "cps")}
+            ),
+        )
+        rta_key = tuple((k, live[k]) for k in names if k in live and FACTORS[k].target == "rta")
+        filt = cached("rta", rta_key, lambda lv=live: _filter(lv)) if rta_on else None
+        obj = (plant, filt, cached("task", skey, lambda s=scen: scenario_task(s)))
+        leaves, treedef = jax.tree.flatten(obj)
+        g = groups.setdefault(
+            treedef,
+            {"points": [], "objs": [], "ids": {}, "scen": scen, "key": (exp, plant_kind, rta_on)},
+        )
+        oid = id(obj[0]), id(obj[1]), id(obj[2])
+        if oid not in g["ids"]:
+            g["ids"][oid] = len(g["objs"])
+            g["objs"].append((leaves, scen))
+        g["points"].append((p, g["ids"][oid]))
 
     out = []
-    for gkey, g in groups.items():
-        live, base = g["live"], g["base"]
-        plant_kind, rta_on = gkey[1], gkey[2]
-        kw = {}
-        if "waypoint_timeout" in live:
-            kw["waypoint_timeout"] = live["waypoint_timeout"]
-        try:
-            scen = base.replace(plant=plant_kind, rta=rta_on, **kw)
-        except ValueError as e:
-            raise _wrap(["plant", "rta", "waypoint_timeout"], e, live) from None
-        plant = _build_plant(scen, live)
-        rta_names = tuple(k for k in names if FACTORS[k].target == "rta" and FACTORS[k].batched)
-        rta_filter = None
-        if rta_on:
-            static_rta = {
-                FACTORS[k].attr: live[k]
-                for k in names
-                if k in live and FACTORS[k].target == "rta" and not FACTORS[k].batched
-            }
-            rta_filter = make_filter(scen, **static_rta)
-        else:
-            rta_names = ()
-        points = np.asarray(g["points"], np.int64)
+    for treedef, g in groups.items():
+        per_leaf = list(zip(*[o[0] for o in g["objs"]], strict=True))
+        const, table = [], []
+        for vals in per_leaf:
+            arrs = [np.asarray(v) for v in vals]
+            if all(a.shape == arrs[0].shape and np.array_equal(a, arrs[0]) for a in arrs[1:]):
+                const.append(arrs[0])
+                table.append(None)
+            else:
+                const.append(None)
+                table.append(np.stack(arrs))
+        points = np.asarray([q for q, _ in g["points"]], np.int64)
+        var = np.asarray([v for _, v in g["points"]], np.int64)
         run_ids = (points[:, None] * R + np.arange(R)[None, :]).reshape(-1)
-        arrs = [s.arrays() for s in g["scen"]]
-        rep = lambda x: np.repeat(np.stack(x), R, axis=0)  # noqa: E731
-        rv = [[pts[k][p] for k in rta_names] for p in g["points"]]
+        horizon = max(s.horizon_s for _, s in g["objs"])
+        plant0 = jax.tree.unflatten(
+            treedef, [c if c is not None else t[0] for c, t in zip(const, table, strict=True)]
+        )[0]
         out.append(
             Group(
-                key=gkey,
-                scenario=scen,
-                plant=plant,
-                rta=rta_filter,
-                rta_names=rta_names,
+                key=g["key"],
+                scenario=g["scen"],
                 run_ids=run_ids,
-                start=rep([a["start"] for a in arrs]),
-                wps=rep([a["waypoints"] for a in arrs]),
-                acc=rep([s.acceptance_radius for s in g["scen"]]).astype(np.float64),
-                rta_vals=rep(np.asarray(rv, np.float64).reshape(len(points), len(rta_names))),
+                variant=np.repeat(var, R),
+                treedef=treedef,
+                const=tuple(const),
+                table=tuple(table),
+                num_steps=horizon_steps(horizon, plant0.dt),
             )
         )
+    out.sort(key=lambda g: int(g.run_ids[0]))
     return out

@@ -1,62 +1,50 @@
-"""The batched chunk program: blocks of runs vmapped, blocks mapped, split over devices."""
+"""The batched chunk program: blocks of runs vmapped, blocks mapped, split over devices.
+
+A run is ``run_task`` on a ``ClosedLoop`` (plant, policy, filter, controller) and a waypoint
+task; the group's per-run ``(plant, rta, task)`` leaves that vary are batched inputs, the
+constant ones are passed once. Both are jit arguments (data): new values, the same program.
+"""
 
 from __future__ import annotations
 
-import copy
 import functools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsat.experiment import METRICS, scenario_program
-from jaxsat.sweep.design import FACTORS
+from jaxsat.experiment import METRICS
+from jaxsat.loop import ClosedLoop
+from jaxsat.tasks.waypoints import run_task
 
 
-def _bind_rta(rta, names, values):
-    """A copy of the filter whose RTAParams fields `names` hold the traced `values`.
-
-    Values were validated on the host (``plan``); the copy bypasses __post_init__ because the
-    fields are tracers here. Only fields used arithmetically by the filter are bound.
-    """
-    if rta is None or not names:
-        return rta
-    p = copy.copy(rta.params)
-    for i, k in enumerate(names):
-        object.__setattr__(p, FACTORS[k].attr, values[i])
-    f = copy.copy(rta)
-    object.__setattr__(f, "params", p)
-    return f
+def _merge(treedef, mask, const, batched):
+    it = iter(batched)
+    leaves = [next(it) if m else c for m, c in zip(mask, const, strict=True)]
+    return jax.tree.unflatten(treedef, leaves)
 
 
-@functools.partial(
-    jax.jit,
-    static_argnames=("plant", "policy", "rta", "config", "num_steps", "n_wp", "rta_names", "mesh"),
-)
-def _chunk_program(
-    plant, policy, rta, config, num_steps, n_wp, rta_names, mesh, keys, start, wps, acc, rv, tmo
-):
-    """Blocks of runs: keys (NB, B, 2), start (NB, B, A, 3), wps (NB, B, A, W, 3), acc (NB, B),
-    rv (NB, B, len(rta_names)), tmo () -> summaries (NB, B, ...). Blocks run one after another
-    on each device (lax.map), runs within a block in a vmap."""
+@functools.partial(jax.jit, static_argnames=("treedef", "mask", "policy", "num_steps", "mesh"))
+def _chunk_program(treedef, mask, policy, num_steps, mesh, controller, const, keys, batched):
+    """Blocks of runs: keys (NB, B, 2) and the varying leaves (NB, B, ...) -> summaries
+    (NB, B). Blocks run one after another on each device (lax.map), runs within a block in a
+    vmap; const holds the leaves shared by every run (None where batched)."""
 
-    def one(key, start, wps, acc, rv, tmo):
-        r = _bind_rta(rta, rta_names, rv)
-        run = scenario_program(
-            plant, policy, r, config, num_steps, False, n_wp, start, wps, tmo, acc
-        )
-        s = run(key)[0]
+    def one(key, bl, const):
+        plant, rta, task = _merge(treedef, mask, const, bl)
+        loop = ClosedLoop(plant, policy=policy, rta=rta, controller=controller)
+        s = run_task(loop, task, key, num_steps)[0]
         return {k: s[k] for k in METRICS}
 
-    def blocks(keys, start, wps, acc, rv, tmo):
-        block = jax.vmap(one, in_axes=(0, 0, 0, 0, 0, None))
-        return jax.lax.map(lambda b: block(*b, tmo), (keys, start, wps, acc, rv))
+    def blocks(keys, batched, const):
+        block = jax.vmap(one, in_axes=(0, 0, None))
+        return jax.lax.map(lambda b: block(b[0], b[1], const), (keys, batched))
 
     if mesh is not None:
         from jaxsat.sharding import shard_map_batch
 
-        blocks = shard_map_batch(blocks, mesh, n_batched=5, n_replicated=1)
-    return blocks(keys, start, wps, acc, rv, tmo)
+        blocks = shard_map_batch(blocks, mesh, n_batched=2, n_replicated=1)
+    return blocks(keys, batched, const)
 
 
 @jax.jit

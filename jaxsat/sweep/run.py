@@ -93,7 +93,6 @@ def run_sweep(
         n = len(g.run_ids)
         b, per_chunk, n_chunks = _layout(n, design.block, chunk_runs, ndev)
         span = b * per_chunk
-        n_wp = tuple(int(v) for v in g.scenario.arrays()["n_waypoints"])
         for ci in range(n_chunks):
             sl = slice(ci * span, min((ci + 1) * span, n))
             ids = g.run_ids[sl]
@@ -106,25 +105,20 @@ def run_sweep(
                 return store.read() if store is not None else _mem_table(mem_parts)
             m = len(ids)
             idx = np.minimum(np.arange(span), m - 1)  # pad by repeating the last run
-            arrays = (
-                run_keys(design.seed, ids[idx]),
-                g.start[sl][idx],
-                g.wps[sl][idx],
-                g.acc[sl][idx],
-                g.rta_vals[sl][idx],
-            )
-            arrays = tuple(a.reshape((per_chunk, b) + a.shape[1:]) for a in arrays)
+            pos = np.arange(sl.start, sl.stop)[idx]
+            keys = run_keys(design.seed, ids[idx])
+            blk = lambda a, shape=(per_chunk, b): a.reshape(shape + a.shape[1:])  # noqa: E731
+            put = (lambda a: shard_batch(a, mesh)) if ndev > 1 else jnp.asarray
             res = _chunk_program(
-                g.plant,
+                g.treedef,
+                g.batched_mask,
                 policy,
-                g.rta,
-                config,
-                g.n_steps,
-                n_wp,
-                g.rta_names,
+                g.num_steps,
                 mesh if ndev > 1 else None,
-                *(shard_batch(a, mesh) if ndev > 1 else jnp.asarray(a) for a in arrays),
-                jnp.float64(g.scenario.waypoint_timeout),
+                config,
+                list(g.const),
+                put(blk(keys)),
+                [put(blk(a)) for a in g.leaves(pos)],
             )
             res = {k: v.reshape(-1)[:m][missing] for k, v in to_host(res).items()}
             cols = _rows(design, pts, ids[missing], res)

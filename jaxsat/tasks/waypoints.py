@@ -1,0 +1,172 @@
+"""Waypoint sequencing on the closed loop: the HL planner of the paper's experiments.
+
+Per agent: the next waypoint is handed out when the measured position is within the acceptance
+radius, or when the current waypoint task times out (a missed target). A finished agent keeps
+station at its last waypoint (still an obstacle for the others) and stops accumulating metrics.
+
+    summary, traj = run_task(loop, task, key, num_steps, trajectory=False)
+
+``loop`` is a ``jaxsat.loop.ClosedLoop`` with a policy; ``task`` a ``WaypointTask`` (starts,
+waypoints, timeout and acceptance radius are data; the waypoint counts are static). Pure and
+not jitted: the scenario runner and the sweeps vmap it over runs.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxsat.loop import ClosedLoop
+
+__all__ = ["WaypointTask", "task_from_arrays", "run_task", "pairwise_min"]
+
+
+@struct.dataclass
+class WaypointTask:
+    """start (A, 6) Hill states, m and m/s; waypoints (A, W, 3) m (padded); timeout () s per
+    waypoint task; acceptance () m; n_waypoints (A,) static per-agent waypoint counts."""
+
+    start: jax.Array
+    waypoints: jax.Array
+    timeout: jax.Array
+    acceptance: jax.Array
+    n_waypoints: tuple = struct.field(pytree_node=False, default=())
+
+
+def task_from_arrays(start, waypoints, n_waypoints, timeout, acceptance, start_velocity=None):
+    """A WaypointTask from positions start (A, 3), waypoints (A, W, 3), counts (A,), timeout s,
+    acceptance m and optional start velocities (A, 3) m/s (default at rest); numpy leaves."""
+    start = np.asarray(start)
+    vel = np.zeros_like(start) if start_velocity is None else np.asarray(start_velocity)
+    return WaypointTask(
+        start=np.concatenate([start, vel.astype(start.dtype)], axis=-1),
+        waypoints=np.asarray(waypoints),
+        timeout=np.asarray(timeout),
+        acceptance=np.asarray(acceptance),
+        n_waypoints=tuple(int(v) for v in np.asarray(n_waypoints)),
+    )
+
+
+def pairwise_min(pos):
+    """Min agent-agent distance over pairs (A,3) -> () (inf for a single agent)."""
+    A = pos.shape[0]
+    if A < 2:
+        return jnp.asarray(jnp.inf, pos.dtype)
+    d = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    d = jnp.where(jnp.eye(A, dtype=bool), jnp.inf, d)
+    return d.min()
+
+
+def _init(loop: ClosedLoop, task: WaypointTask, key):
+    ls = loop.init(task.start, key)
+    true0 = loop.plant.true_state(ls.plant)
+    f = true0.dtype
+    A = true0.shape[0]
+    zA = jnp.zeros(A, f)
+    return {
+        "ls": ls,
+        "idx": jnp.zeros(A, jnp.int32),
+        "wp_time": zA,
+        "running": jnp.ones(A, bool),
+        "targets": jnp.zeros(A, jnp.int32),
+        "finish": zA,
+        "distance": zA,
+        "delta_v": zA,
+        "max_speed": jnp.zeros((), f),
+        "min_sep": pairwise_min(true0[:, :3]),
+        "min_chief": jnp.linalg.norm(true0[:, :3], axis=-1).min(),
+        "rta_active": zA,
+        "intervention": zA,
+        "agent_steps": zA,
+        "step": jnp.zeros((), jnp.int32),
+    }
+
+
+def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
+    running = c["running"]
+    A = running.shape[0]
+    n_wp = jnp.asarray(task.n_waypoints, jnp.int32)
+    wp = task.waypoints[jnp.arange(A), jnp.minimum(c["idx"], n_wp - 1)]
+    ls, si = loop.step(c["ls"], loop.act(c["ls"], wp))
+    f = si.true.dtype
+    run_f = running.astype(f)
+    err = jnp.linalg.norm(si.meas[:, :3] - wp, axis=-1)
+    reached = running & (err < task.acceptance)
+    wp_time = c["wp_time"] + si.duration
+    timeout = running & ~reached & (wp_time >= task.timeout - 1e-9)
+    advance = reached | timeout
+    idx = c["idx"] + advance.astype(jnp.int32)
+    finished_now = running & (idx >= n_wp)
+    t2 = si.t.astype(f)
+    speed = jnp.linalg.norm(si.true[:, 3:], axis=-1)
+    nc = {
+        "ls": ls,
+        "idx": idx,
+        "wp_time": jnp.where(advance, 0.0, wp_time),
+        "running": running & ~finished_now,
+        "targets": c["targets"] + reached.astype(jnp.int32),
+        "finish": jnp.where(finished_now, t2, c["finish"]),
+        "distance": c["distance"]
+        + run_f * jnp.linalg.norm(si.true[:, :3] - si.true_prev[:, :3], axis=-1),
+        "delta_v": c["delta_v"] + run_f * si.delta_v,
+        "max_speed": jnp.maximum(c["max_speed"], jnp.max(jnp.where(running, speed, 0))),
+        "min_sep": jnp.minimum(c["min_sep"], pairwise_min(si.true[:, :3])),
+        "min_chief": jnp.minimum(c["min_chief"], jnp.linalg.norm(si.true[:, :3], axis=-1).min()),
+        "rta_active": c["rta_active"] + run_f * si.rta_active,
+        "intervention": c["intervention"] + run_f * si.intervention,
+        "agent_steps": c["agent_steps"] + run_f,
+        "step": c["step"] + 1,
+    }
+    out = None
+    if trajectory:
+        out = {
+            "t": t2,
+            "true": si.true,
+            "obs": si.meas,
+            "waypoint": wp,
+            "wp_index": c["idx"],
+            "reached": reached,
+            "nominal": si.nominal,
+            "applied": si.applied,
+            "rta_active": si.rta_active,
+            "intervention": si.intervention,
+            "running": running,
+        }
+    return nc, out
+
+
+def _summary(c):
+    steps = jnp.maximum(c["agent_steps"].sum(), 1.0)
+    return {
+        "targets_reached": c["targets"].sum(),
+        "time_s": c["finish"].max(),
+        "distance_m": c["distance"].sum(),
+        "delta_v": c["delta_v"].sum(),
+        "min_separation_m": c["min_sep"],
+        "min_chief_distance_m": c["min_chief"],
+        "max_speed": c["max_speed"],
+        "rta_active_fraction": c["rta_active"].sum() / steps,
+        "mean_intervention": c["intervention"].sum() / steps,
+        "per_agent_targets": c["targets"],
+        "per_agent_time_s": c["finish"],
+        "per_agent_distance_m": c["distance"],
+        "per_agent_delta_v": c["delta_v"],
+    }
+
+
+def run_task(loop: ClosedLoop, task: WaypointTask, key, num_steps: int, trajectory: bool = False):
+    """One run -> (summary dict of () / (A,) arrays, trajectory dict of (T, ...) or None).
+
+    Without a trajectory the loop stops once every agent has finished (or at num_steps)."""
+    c = _init(loop, task, key)
+    if trajectory:
+        c, traj = jax.lax.scan(lambda c, _: _tick(loop, task, c, True), c, None, length=num_steps)
+        return _summary(c), traj
+    c = jax.lax.while_loop(
+        lambda c: jnp.any(c["running"]) & (c["step"] < num_steps),
+        lambda c: _tick(loop, task, c, False)[0],
+        c,
+    )
+    return _summary(c), None

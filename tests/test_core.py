@@ -1,0 +1,137 @@
+"""The closed-loop core: plant clock and keys under every driver, parameters as data, x64."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsat.envs import WaypointEnv
+from jaxsat.loop import ClosedLoop, Controller, tree_where
+from jaxsat.plants import CPSPlant, CWPlant, J2Plant, Timing
+from jaxsat.plants.registry import PLANT_NAMES, SIM_TIMING, make_plant
+from jaxsat.rta import RTAFilter, RTAParams
+
+JITTER = Timing(substep=0.1, period=1.0, jitter=0.3, latency=0.0)
+
+
+def _ticks(env, n=6):
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    s = reset(jax.random.PRNGKey(3))
+    t_env, t_plant = [], []
+    for _ in range(n):
+        s = step(s, jnp.array([0.3, -0.2, 0.1], jnp.float32))
+        t_env.append(float(s.pipeline_state.t))
+        t_plant.append(float(env.plant.elapsed(s.pipeline_state.plant)))
+    return np.asarray(t_env), np.asarray(t_plant)
+
+
+@pytest.mark.parametrize(
+    "plant",
+    [J2Plant(timing=JITTER), CPSPlant(inner=J2Plant(timing=JITTER))],
+    ids=["j2-jitter", "cps"],
+)
+def test_env_time_is_the_plant_clock_and_ticks_vary(plant):
+    t_env, t_plant = _ticks(WaypointEnv(plant=plant))
+    np.testing.assert_allclose(t_env, t_plant, rtol=1e-6)  # float32 env clock
+    d = np.diff(np.concatenate([[0.0], t_plant]))
+    assert np.all((d > 0.7 - 1e-6) & (d < 1.3 + 1e-6))
+    assert np.unique(np.round(d, 6)).size == d.size  # a fresh key every tick
+
+
+@pytest.mark.parametrize("plant", [J2Plant(timing=JITTER), CPSPlant(inner=J2Plant(timing=JITTER))])
+def test_gym_adapters_follow_the_plant_clock(plant):
+    from jaxsat.gym import WaypointGymEnv, WaypointVectorEnv
+
+    env = WaypointGymEnv(plant=plant)
+    env.reset(seed=0)
+    times = [env.step(np.array([0.2, 0.1, 0.0], np.float32))[4]["time_s"] for _ in range(4)]
+    clock = float(env.env.plant.elapsed(env._state.pipeline_state.plant))
+    assert times[-1] == pytest.approx(clock, rel=1e-6)
+    d = np.diff([0.0] + times)
+    assert np.unique(np.round(d, 6)).size == 4
+
+    venv = WaypointVectorEnv(2, plant=plant)
+    venv.reset(seed=1)
+    for _ in range(3):
+        info = venv.step(np.zeros((2, 3), np.float32))[4]
+    clocks = np.asarray(jax.vmap(plant.elapsed)(venv._state.pipeline_state.plant))
+    np.testing.assert_allclose(info["time_s"], clocks, rtol=1e-6)
+    assert info["time_s"][0] != info["time_s"][1]  # each env its own keys
+
+
+def test_import_changes_no_jax_config_and_prints_nothing():
+    code = "import jax, jaxsat, os; print(jax.config.jax_enable_x64)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout == "False\n"
+
+
+def test_float64_parts_refuse_to_run_in_float32():
+    rel = np.array([[100.0, 0, 0, 0, 0, 0]])
+    with jax.enable_x64(False):
+        with pytest.raises(RuntimeError, match="jax_enable_x64"):
+            J2Plant().init(rel, None)
+        with pytest.raises(RuntimeError, match="jax_enable_x64"):
+            RTAFilter()(rel, np.zeros((1, 3)), np.zeros((1, 3)), 1e-3)
+    # with x64 on (as the entry points and conftest set it) both compute in float64
+    assert J2Plant().init(rel, None).d_eci.dtype == jnp.float64
+
+
+def test_registry_presets_are_the_runner_plants():
+    assert PLANT_NAMES == ("cw", "sim", "cps")
+    assert make_plant("sim").timing == SIM_TIMING
+    assert make_plant("cps").inner.timing == SIM_TIMING
+    p = make_plant("sim", overrides={"timing.jitter": 0.2, "mass": 2.0})
+    assert (p.timing.jitter, p.mass) == (0.2, 2.0)
+    with pytest.raises(ValueError, match="timing.jitter"):
+        make_plant("sim", overrides={"timing.jitter": 5.0})
+    with pytest.raises(ValueError, match="unknown plant"):
+        make_plant("lab")
+
+
+def test_configs_are_pytrees_with_static_structure():
+    a, b = RTAParams(r_c=40.0), RTAParams(r_c=60.0)
+    assert jax.tree.structure(a) == jax.tree.structure(b)  # r_c is data
+    assert jax.tree.structure(a) != jax.tree.structure(RTAParams.pure())  # passes are structure
+    t1, t2 = Timing(jitter=0.05, latency=0.1), Timing(jitter=0.1, latency=0.1)
+    assert jax.tree.structure(t1) == jax.tree.structure(t2)  # same substep counts
+    assert jax.tree.structure(t1) != jax.tree.structure(Timing(jitter=0.05))  # no hold substep
+    # the CW matrices are derived (static) and recomputed, validated, on replace
+    import dataclasses
+
+    p = dataclasses.replace(CWPlant(), n=2e-3)
+    assert not np.allclose(p.matrices[0], CWPlant().matrices[0])
+    with pytest.raises(ValueError, match="n"):
+        dataclasses.replace(CWPlant(), n=-1.0)
+
+
+def test_new_parameter_values_reuse_the_compiled_step():
+    plant = CWPlant()
+    loop = ClosedLoop(plant, rta=RTAFilter(), controller=Controller())
+    rel = jnp.asarray([[60.0, 0, 0, -2.0, 0, 0], [-60.0, 0, 0, 2.0, 0, 0]])
+    ls = loop.init(rel, jax.random.PRNGKey(0))
+    step = jax.jit(lambda lp, ls, a: lp.step(ls, a))
+    a = jnp.ones((2, 3))
+    outs = []
+    for r_c in (40.0, 55.0, 70.0):
+        lp = ClosedLoop(plant, rta=RTAFilter(RTAParams(r_c=r_c)), controller=Controller())
+        outs.append(step(lp, ls, a)[1].applied)
+    assert step._cache_size() == 1
+    assert not np.allclose(outs[0], outs[2])  # the value is used
+    # vmapped per-run parameters: a batch of filters in one call
+    from jaxsat.params import stack
+
+    batch = stack([RTAFilter(RTAParams(r_c=r)) for r in (40.0, 70.0)])
+    one = jax.vmap(lambda f: ClosedLoop(plant, rta=f).step(ls, a)[1].applied)(batch)
+    np.testing.assert_allclose(one[1], outs[2], atol=1e-12)
+
+
+def test_tree_where_selects_per_leading_index():
+    new = {"a": jnp.ones((3, 2)), "b": jnp.ones(3)}
+    old = {"a": jnp.zeros((3, 2)), "b": jnp.zeros(3)}
+    out = tree_where(jnp.array([True, False, True]), new, old)
+    assert out["a"][:, 0].tolist() == [1, 0, 1] and out["b"].tolist() == [1, 0, 1]
