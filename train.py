@@ -7,18 +7,27 @@ Examples:
   python train.py --resume runs/paper-s0-...       # continue an interrupted run
   python train.py --seed 0 --export policies/ll_ppo   # (re)make the shipped policy
 
-Training runs in float32 on every host CPU core as a separate XLA device (set here before
-jax is imported). A run directory gets run.json, metrics.jsonl (one line per eval) and an
-orbax checkpoint per eval; the final policy is exported to --export (default <run>/policy).
+Training runs in float32 on every host CPU core as a separate XLA device (set in main()
+before jax is imported; importing this module changes nothing). A run directory gets
+run.json, metrics.jsonl (one line per eval) and an orbax checkpoint per eval; the final
+policy is exported to --export (default <run>/policy).
 """
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import json
 import os
+import shlex
 import sys
+import time
+from pathlib import Path
 
-# Must precede any jax import (jaxsat imports jax).
-os.environ["JAXSAT_X64"] = "0"
+from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
+from jaxsat.training.rundir import RunError, validate_run_dir
+
+_DEVFLAG = "--xla_force_host_platform_device_count"
 
 
 def _host_cores() -> int:
@@ -28,11 +37,24 @@ def _host_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-_DEVFLAG = "--xla_force_host_platform_device_count"
-if _DEVFLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
-    ).strip()
+def configure_process(environ=os.environ) -> None:
+    """Process setup for training; must run before jax is imported (this module imports none).
+
+    Every host CPU core becomes a separate XLA device (unless XLA_FLAGS already sets the
+    count), and the persistent XLA compilation cache is on, so a second run of the same
+    configuration skips most of the compile (JAX_COMPILATION_CACHE_DIR overrides the
+    location; "" disables it). JAX's 64-bit mode stays off: training needs no float64.
+    """
+    if _DEVFLAG not in environ.get("XLA_FLAGS", ""):
+        environ["XLA_FLAGS"] = (
+            environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
+        ).strip()
+    environ.setdefault(
+        "JAX_COMPILATION_CACHE_DIR",
+        os.path.join(os.path.expanduser("~"), ".cache", "jaxsat", "xla"),
+    )
+    if not environ["JAX_COMPILATION_CACHE_DIR"]:
+        del environ["JAX_COMPILATION_CACHE_DIR"]
 
 
 def _device_count() -> int:
@@ -41,29 +63,6 @@ def _device_count() -> int:
         if tok.startswith(_DEVFLAG + "="):
             return int(tok.split("=", 1)[1])
     return 1
-
-
-# Persistent XLA compilation cache: a second run of the same configuration skips most of
-# the compile. JAX_COMPILATION_CACHE_DIR overrides the location; set it to "" to disable.
-os.environ.setdefault(
-    "JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "jaxsat", "xla")
-)
-if not os.environ["JAX_COMPILATION_CACHE_DIR"]:
-    del os.environ["JAX_COMPILATION_CACHE_DIR"]
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import shlex  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-from jaxsat.training.ppo import (  # noqa: E402
-    ACTIVATIONS,
-    PRESETS,
-    RunError,
-    get_preset,
-    validate_run_dir,
-)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,12 +162,8 @@ def _fail(parser: argparse.ArgumentParser, msg: str) -> None:
     parser.error(msg)  # prints usage + message to stderr, exits 2
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    devices = _device_count()
-
-    # --- validation: plain Python, before anything is compiled ------------------------------
+def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
+    """The checks that need nothing but the arguments and the device count."""
     if args.timesteps is not None and args.timesteps <= 0:
         _fail(parser, f"--timesteps must be a positive integer, got {args.timesteps}")
     if args.num_envs is not None and args.num_envs <= 0:
@@ -179,6 +174,25 @@ def main(argv=None) -> int:
         _fail(parser, "--out and --resume name different directories; give one")
     if args.resume is None and args.num_envs is not None and args.num_envs % devices:
         _fail(parser, f"--num-envs {args.num_envs} is not divisible by the {devices} devices")
+    if args.resume is not None:
+        changed = (args.activation, args.obs_norm, args.train_accel_noise)
+        if any(v is not None for v in (*changed, args.train_pos_noise, args.train_vel_noise)):
+            _fail(parser, "network and training-noise options cannot change a resumed run")
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What main() trains, settled before jax is imported."""
+
+    config: PPOConfig
+    run_dir: Path
+    export_dir: Path
+    env_overrides: dict
+
+
+def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
+    """Validate the arguments, the run and export directories: plain Python, no compile."""
+    _check_args(parser, args, devices)
     try:
         cfg = get_preset(
             args.preset,
@@ -211,7 +225,7 @@ def main(argv=None) -> int:
                 f"not divisible by the {devices} devices here",
             )
         if args.timesteps is None:
-            cfg = cfg.__class__.from_json(saved)
+            cfg = PPOConfig.from_json(saved)
     export_dir = args.export if args.export is not None else run_dir / "policy"
     if (
         export_dir.exists()
@@ -228,60 +242,39 @@ def main(argv=None) -> int:
     env_over = {k: v for k, v in env_over.items() if v is not None}
     if env_over and args.resume is not None:
         _fail(parser, "environment overrides cannot change a resumed run")
-    net_over = (args.activation, args.obs_norm, args.train_accel_noise, args.train_pos_noise)
-    if args.resume is not None and any(v is not None for v in (*net_over, args.train_vel_noise)):
-        _fail(parser, "network and training-noise options cannot change a resumed run")
+    return _Plan(cfg, Path(run_dir), export_dir, env_over)
 
-    # --- training (imports jax/brax) --------------------------------------------------------
-    from jaxsat.envs import WaypointParams
-    from jaxsat.training import checkpoints as ck
-    from jaxsat.training.ppo import train_ppo
 
-    try:
-        env_params = WaypointParams(**env_over)
-    except ValueError as e:
-        _fail(parser, str(e))
-    t0 = time.time()
-    try:
-        res = train_ppo(
-            cfg, run_dir, seed=args.seed, env_params=env_params, resume=args.resume is not None
-        )
-    except (RunError, ck.CheckpointError) as e:
-        print(f"train.py: error: {e}", file=sys.stderr)
-        return 2
-    info = json.loads((run_dir / "run.json").read_text())
-    if res.params is None:
-        print("train.py: nothing trained and no checkpoint to export", file=sys.stderr)
-        return 1
+def _final_evaluation(policy, episodes: int, seed: int, env_params) -> dict:
+    """The final policy on fresh random episodes and on the Exp-1 legs, printed."""
+    from jaxsat.baseline import exp1_legs, run_baseline
 
-    final_eps = args.final_episodes
-    if final_eps is None:
-        final_eps = 64 if args.preset == "smoke" else 2000
-    final = {}
-    if final_eps > 0:
-        from jaxsat.baseline import exp1_legs, run_baseline
+    te = time.time()
+    final = run_baseline(policy, episodes, seed=10_000 + seed, params=env_params)
+    final.pop("paper", None)
+    print(
+        f"final policy on {episodes} fresh episodes: "
+        f"success {100 * final['success_rate']:.2f}%, {final['time_per_m']:.3f} s/m, "
+        f"path ratio {final['path_ratio']:.3f}, "
+        f"mean time {final['time_s_mean']:.1f} s ({time.time() - te:.1f} s)"
+    )
+    tour = exp1_legs(policy, env_params)
+    final["exp1_legs"] = tour
+    print(
+        f"Exp-1 legs: {tour['targets_reached']}/{len(tour['legs'])} targets, "
+        f"{tour['time_s']:.0f} s, peak speed {tour['peak_speed']:.2f} m/s"
+    )
+    return final
 
-        policy = ck.policy_from_params(res.params, res.network_config)
-        env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
-        te = time.time()
-        final = run_baseline(policy, final_eps, seed=10_000 + int(info["seed"]), params=env_params)
-        final.pop("paper", None)
-        print(
-            f"final policy on {final_eps} fresh episodes: "
-            f"success {100 * final['success_rate']:.2f}%, {final['time_per_m']:.3f} s/m, "
-            f"path ratio {final['path_ratio']:.3f}, "
-            f"mean time {final['time_s_mean']:.1f} s ({time.time() - te:.1f} s)"
-        )
-        tour = exp1_legs(policy, env_params)
-        final["exp1_legs"] = tour
-        print(
-            f"Exp-1 legs: {tour['targets_reached']}/{len(tour['legs'])} targets, "
-            f"{tour['time_s']:.0f} s, peak speed {tour['peak_speed']:.2f} m/s"
-        )
-    meta = {
-        "command": "python " + shlex.join([Path(sys.argv[0]).name] + list(sys.argv[1:]))
-        if argv is None
-        else "python train.py " + shlex.join(argv),
+
+def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_dir) -> dict:
+    """policy.json's description of the run (beside the network and controller blocks)."""
+    if argv is None:
+        command = "python " + shlex.join([Path(sys.argv[0]).name] + list(sys.argv[1:]))
+    else:
+        command = "python train.py " + shlex.join(argv)
+    return {
+        "command": command,
         "preset": args.preset,
         "seed": int(info["seed"]),
         "ppo": info["ppo"],
@@ -295,12 +288,61 @@ def main(argv=None) -> int:
         "final_fresh_episodes": final,
         "run_dir": str(run_dir),
     }
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    configure_process()
+    devices = _device_count()
+    plan = _plan(parser, args, devices)
+
+    # --- training (imports jax/brax) --------------------------------------------------------
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()
+    from jaxsat.envs import WaypointParams
+    from jaxsat.training import checkpoints as ck
+    from jaxsat.training.ppo import train_ppo
+
     try:
-        ck.export_policy(export_dir, res.params, res.network_config, meta)
+        env_params = WaypointParams(**plan.env_overrides)
+    except ValueError as e:
+        _fail(parser, str(e))
+    t0 = time.time()
+    try:
+        res = train_ppo(
+            plan.config,
+            plan.run_dir,
+            seed=args.seed,
+            env_params=env_params,
+            resume=args.resume is not None,
+        )
+    except (RunError, ck.CheckpointError) as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    info = json.loads((plan.run_dir / "run.json").read_text())
+    trained_env = WaypointParams(**ck.env_params_from_json(info["env"]))
+    if res.params is None:
+        print("train.py: nothing trained and no checkpoint to export", file=sys.stderr)
+        return 1
+
+    final_eps = args.final_episodes
+    if final_eps is None:
+        final_eps = 64 if args.preset == "smoke" else 2000
+    final = {}
+    if final_eps > 0:
+        policy = ck.policy_from_params(res.params, res.network_config, trained_env)
+        final = _final_evaluation(policy, final_eps, int(info["seed"]), trained_env)
+    meta = _export_meta(argv, args, info, res, devices=devices, final=final, run_dir=plan.run_dir)
+    try:
+        ck.export_policy(
+            plan.export_dir, res.params, res.network_config, meta, controller=trained_env
+        )
     except ck.CheckpointError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
-    print(f"exported policy to {export_dir} (total {time.time() - t0:.1f} s this call)")
+    print(f"exported policy to {plan.export_dir} (total {time.time() - t0:.1f} s this call)")
     return 0
 
 

@@ -272,3 +272,71 @@ def test_shipped_policy_loads_and_is_jittable():
     # far from the goal along +x the policy must thrust towards it (-x)
     far = jnp.array([[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]])
     assert float(pol(far)[0, 0]) < -0.5
+
+
+# --- controller constants recorded with a policy (issue 12) ----------------------------------
+
+TRAINED_DEFAULTS = {"f_c": 1.0, "mass": 1.0, "dt": 1.0, "obs_position_scale": 1000.0}
+
+
+def test_export_records_controller_constants(smoke_run, tmp_path):
+    run, _ = smoke_run
+    # train.py's export: the WaypointParams trained with
+    meta = json.loads((run / "policy" / "policy.json").read_text())
+    assert meta["controller"] == TRAINED_DEFAULTS
+    # export_policy with other constants writes those, and load_policy exposes them
+    params, netcfg = ck.load_checkpoint(run), ck.checkpoint_network_config(run)
+    p = WaypointParams(f_c=2.0, mass=0.5, obs_position_scale=500.0)
+    ck.export_policy(tmp_path / "p", params, netcfg, {"note": "test"}, controller=p)
+    doc = json.loads((tmp_path / "p" / "policy.json").read_text())
+    want = {"f_c": 2.0, "mass": 0.5, "dt": 1.0, "obs_position_scale": 500.0}
+    assert doc["controller"] == want and doc["note"] == "test"
+    loaded = ck.load_policy(tmp_path / "p")
+    assert loaded.controller == ck.ControllerConstants(**want)
+    assert loaded.meta["note"] == "test"
+    # a run directory's policy takes them from its run.json
+    assert ck.load_policy(run).controller == ck.ControllerConstants(**TRAINED_DEFAULTS)
+
+
+def test_loaded_policy_exposes_constants_and_stays_a_static_jit_argument():
+    if not (ck.SHIPPED_POLICY_DIR / "policy.json").is_file():
+        pytest.skip("no shipped policy in this checkout")
+    import jaxsat
+
+    pol = jaxsat.load_policy()
+    assert isinstance(pol, ck.LoadedPolicy)
+    assert dataclasses.asdict(pol.controller) == TRAINED_DEFAULTS
+    assert pol.meta["controller"] == TRAINED_DEFAULTS and pol.network_config["action_size"] == 3
+    run = jax.jit(lambda p, obs: p(obs), static_argnums=0)
+    obs = jnp.zeros((2, 6), jnp.float32)
+    np.testing.assert_array_equal(np.asarray(run(pol, obs)), np.asarray(pol(obs)))
+    assert hash(pol) == hash(pol) and pol == pol
+
+
+def test_policy_json_without_constants_gets_defaults(tmp_path):
+    if not (ck.SHIPPED_POLICY_DIR / "policy.json").is_file():
+        pytest.skip("no shipped policy in this checkout")
+    old = tmp_path / "old"
+    shutil.copytree(ck.SHIPPED_POLICY_DIR, old)
+    doc = json.loads((old / "policy.json").read_text())
+    doc.pop("controller")
+    doc["env"]["f_c"] = 2.0  # an export before the controller block: its env block counts
+    (old / "policy.json").write_text(json.dumps(doc))
+    assert ck.load_policy(old).controller == ck.ControllerConstants(f_c=2.0)
+    doc.pop("env")  # nothing recorded: today's defaults
+    (old / "policy.json").write_text(json.dumps(doc))
+    assert dataclasses.asdict(ck.load_policy(old).controller) == TRAINED_DEFAULTS
+
+
+def test_constant_mismatch_raises_naming_the_constant():
+    pol = ck.LoadedPolicy(lambda obs: obs[..., :3], ck.ControllerConstants(f_c=2.0))
+    same = dict(f_c=2.0 * (1 + 1e-12), mass=1.0, dt=1.0, obs_position_scale=1000.0)
+    ck.check_policy_constants(pol, **same)  # within the 1e-9 relative tolerance
+    for name, value in (("f_c", 1.0), ("mass", 2.0), ("dt", 0.5), ("obs_position_scale", 1.0)):
+        kw = {**same, name: value}
+        with pytest.raises(
+            ValueError, match=rf"^policy constant {name}: .*trained with {name} = "
+        ) as e:
+            ck.check_policy_constants(pol, **kw)
+        assert "\n" not in str(e.value) and repr(float(value)) in str(e.value)
+    ck.check_policy_constants(lambda obs: obs, **{**same, "f_c": 9.0})  # a plain callable: none

@@ -10,8 +10,11 @@ kernel initializer (its config stores ``mean_kernel_init_fn=None``); this module
 the network from ``jaxsat_network.json`` and uses ``checkpoint.load`` + ``make_inference_fn``.
 
 Export (``policies/ll_ppo/``): ``params.npz`` (float32 observation normalizer mean/std and
-policy-network weights) + ``policy.json`` (network config, training config, seed, wall
-time, final metrics, command). ``load_policy(path=None)`` loads the shipped policy.
+policy-network weights) + ``policy.json`` (network config, the controller constants it was
+trained with, training config, seed, wall time, final metrics, command).
+``load_policy(path=None)`` loads the shipped policy as a ``LoadedPolicy``: callable, hashable
+(a static jit argument) and carrying those constants, which ``check_policy_constants``
+compares with a runner's.
 """
 
 from __future__ import annotations
@@ -26,8 +29,19 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.training.policy import (
+    ControllerConstants,
+    LoadedPolicy,
+    check_policy_constants,
+    controller_of,
+)
+from jaxsat.training.rundir import RUN_FILE
+
 __all__ = [
     "CheckpointError",
+    "ControllerConstants",
+    "LoadedPolicy",
+    "check_policy_constants",
     "SHIPPED_POLICY_DIR",
     "network_factory",
     "save_checkpoint",
@@ -208,7 +222,7 @@ def _policy_arrays(params) -> dict[str, np.ndarray]:
     return out
 
 
-def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict):
+def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, controller, meta):
     import jax
     import jax.numpy as jnp
     from brax.training.acme import running_statistics
@@ -237,22 +251,42 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict):
         act, _ = inference(flat, None)
         return act.astype(jnp.float32).reshape(lead + (n_act,))
 
-    policy.network_config = network_config
-    return policy
+    return LoadedPolicy(policy, controller or ControllerConstants(), network_config, meta or {})
 
 
-def policy_from_params(params, network_config: dict):
-    """Deterministic batched policy from training params (as returned by brax / checkpoints)."""
-    return _policy_from_arrays(_policy_arrays(params), network_config)
+def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:
+    """Deterministic batched policy from training params (as returned by brax / checkpoints).
+
+    controller: the constants trained with (a ControllerConstants, a WaypointParams or a
+    dict); None: the defaults.
+    """
+    controller = None if controller is None else ControllerConstants.of(controller)
+    return _policy_from_arrays(_policy_arrays(params), network_config, controller, None)
 
 
-def policy_from_checkpoint(path):
-    """Deterministic batched policy from a checkpoint (step, checkpoints or run directory)."""
-    return policy_from_params(load_checkpoint(path), checkpoint_network_config(path))
+def policy_from_checkpoint(path) -> LoadedPolicy:
+    """Deterministic batched policy from a checkpoint (step, checkpoints or run directory);
+    its constants come from the run's run.json when the checkpoint sits in a run directory."""
+    step_dir = _resolve_checkpoint(path)
+    run_file = step_dir.parent.parent / RUN_FILE
+    controller = None
+    if run_file.is_file():
+        try:
+            controller = controller_of(json.loads(run_file.read_text()))
+        except (OSError, json.JSONDecodeError, TypeError, ValueError):
+            controller = None
+    return policy_from_params(
+        load_checkpoint(step_dir), checkpoint_network_config(step_dir), controller
+    )
 
 
-def export_policy(out_dir, params, network_config: dict, meta: dict) -> Path:
-    """Write params.npz + policy.json to out_dir (an empty dir or a previous export)."""
+def export_policy(out_dir, params, network_config: dict, meta: dict, *, controller=None) -> Path:
+    """Write params.npz + policy.json to out_dir (an empty dir or a previous export).
+
+    controller: the constants the policy was trained with (a WaypointParams, a
+    ControllerConstants or a dict), written as policy.json's ``controller`` block; None takes
+    them from ``meta["env"]`` (the training WaypointParams as JSON), else the defaults.
+    """
     out_dir = Path(out_dir)
     if out_dir.exists() and any(out_dir.iterdir()) and not (out_dir / EXPORT_META).is_file():
         raise CheckpointError(
@@ -264,7 +298,13 @@ def export_policy(out_dir, params, network_config: dict, meta: dict) -> Path:
     tmp = out_dir / (EXPORT_PARAMS + ".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     tmp.replace(out_dir / EXPORT_PARAMS)
-    doc = {"format": EXPORT_FORMAT, "network": network_config, **meta}
+    controller = controller_of(meta) if controller is None else ControllerConstants.of(controller)
+    doc = {
+        "format": EXPORT_FORMAT,
+        "network": network_config,
+        "controller": controller.to_json(),
+        **{k: v for k, v in meta.items() if k != "controller"},
+    }
     (out_dir / EXPORT_META).write_text(json.dumps(doc, indent=2, default=float) + "\n")
     return out_dir
 
@@ -281,11 +321,13 @@ def read_export_meta(path=None) -> dict:
         raise CheckpointError(f"{f} is unreadable ({e})") from e
 
 
-def load_policy(path=None):
+def load_policy(path=None) -> LoadedPolicy:
     """Deterministic jit-able policy obs (..., 6) -> action (..., 3) in [-1, 1], float32.
 
     path: an exported policy directory (default: the shipped ``policies/ll_ppo``), or a
-    training run / checkpoints / step directory (its latest complete checkpoint).
+    training run / checkpoints / step directory (its latest complete checkpoint). The result
+    carries its training constants as ``.controller`` (see ``ControllerConstants``) and, for
+    an export, its policy.json as ``.meta``.
     """
     path = Path(path) if path is not None else SHIPPED_POLICY_DIR
     if not path.exists():
@@ -301,6 +343,6 @@ def load_policy(path=None):
     except Exception as e:
         raise CheckpointError(f"{path / EXPORT_PARAMS} is missing or corrupt: {e}") from e
     try:
-        return _policy_from_arrays(arrays, meta["network"])
+        return _policy_from_arrays(arrays, meta["network"], controller_of(meta), meta)
     except KeyError as e:
         raise CheckpointError(f"{path}: exported policy lacks {e}") from e

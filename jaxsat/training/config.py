@@ -1,0 +1,162 @@
+"""PPO hyperparameters (``PPOConfig``) and the named presets (``PRESETS``, ``get_preset``).
+
+Plain Python (no jax, no brax): ``train.py`` validates its arguments with these before jax
+starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from jaxsat.validation import check_positive, check_range
+
+__all__ = ["ACTIVATIONS", "PPOConfig", "PRESETS", "get_preset"]
+
+# Hidden-layer activations offered (keys of brax.training.networks.ACTIVATION; brax is not
+# imported here so that train.py can validate its arguments before jax starts).
+ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Brax PPO hyperparameters (names as in ``brax.training.agents.ppo.train``)."""
+
+    num_timesteps: int = 3_000_000
+    num_envs: int = 256
+    num_evals: int = 16  # including the initial eval at step 0
+    num_eval_envs: int = 256
+    unroll_length: int = 20
+    batch_size: int = 256
+    num_minibatches: int = 8
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    discounting: float = 0.99
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    reward_scaling: float = 10.0
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    policy_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (128, 128)
+    activation: str = "swish"  # hidden-layer activation, a key of brax.training.networks.ACTIVATION
+    # training-time disturbances (jaxsat.plants.NoisyPlant around the CW plant; 0: none).
+    # Evaluation during and after training is noise-free.
+    train_accel_noise: float = 0.0  # m/s^2 per axis, held over each step
+    train_pos_noise: float = 0.0  # m per axis, observation noise
+    train_vel_noise: float = 0.0  # m/s per axis, observation noise
+
+    def __post_init__(self):
+        o = "PPOConfig"
+        for f in (
+            "num_timesteps",
+            "num_envs",
+            "num_evals",
+            "num_eval_envs",
+            "unroll_length",
+            "batch_size",
+            "num_minibatches",
+            "num_updates_per_batch",
+        ):
+            v = getattr(self, f)
+            if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+                raise ValueError(f"{o}.{f} must be an integer in [1, inf), got {v!r}")
+        if self.num_evals < 2:
+            raise ValueError(f"{o}.num_evals must be an integer in [2, inf), got {self.num_evals}")
+        for f in ("learning_rate", "reward_scaling", "max_grad_norm"):
+            check_positive(o, f, getattr(self, f))
+        check_positive(o, "entropy_cost", self.entropy_cost, allow_zero=True)
+        check_range(o, "discounting", self.discounting, 0.0, 1.0, closed=(False, False))
+        check_range(o, "gae_lambda", self.gae_lambda, 0.0, 1.0)
+        check_range(o, "clipping_epsilon", self.clipping_epsilon, 0.0, 1.0, closed=(False, True))
+        if (self.batch_size * self.num_minibatches) % self.num_envs:
+            raise ValueError(
+                f"{o}: batch_size * num_minibatches = {self.batch_size * self.num_minibatches} "
+                f"must be divisible by num_envs = {self.num_envs}"
+            )
+        for f in ("policy_hidden", "value_hidden"):
+            v = getattr(self, f)
+            if not v or not all(isinstance(h, int) and h > 0 for h in v):
+                raise ValueError(f"{o}.{f} must be a non-empty tuple of positive ints, got {v!r}")
+
+        for f in ("train_accel_noise", "train_pos_noise", "train_vel_noise"):
+            check_positive(o, f, getattr(self, f), allow_zero=True)
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"{o}.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
+            )
+
+    @property
+    def steps_per_update(self) -> int:
+        """Environment steps per PPO update (one brax training step)."""
+        return self.batch_size * self.unroll_length * self.num_minibatches
+
+    @property
+    def updates_per_eval(self) -> int:
+        """brax's num_training_steps_per_epoch for this config."""
+        return math.ceil(self.num_timesteps / ((self.num_evals - 1) * self.steps_per_update))
+
+    @property
+    def eval_interval(self) -> int:
+        """Environment steps between evals (and checkpoints)."""
+        return self.updates_per_eval * self.steps_per_update
+
+    @property
+    def total_steps(self) -> int:
+        """Steps actually trained (num_timesteps rounded up to whole eval intervals)."""
+        return (self.num_evals - 1) * self.eval_interval
+
+    def resized(self, num_timesteps: int) -> PPOConfig:
+        """This configuration run to ``num_timesteps`` at the same eval interval (resume).
+
+        num_timesteps rounds up to whole eval intervals and num_evals follows the new length;
+        every other field, so the interval too, stays as it is.
+        """
+        if num_timesteps == self.num_timesteps:
+            return self
+        n_int = math.ceil(num_timesteps / self.eval_interval)
+        return dataclasses.replace(
+            self, num_timesteps=n_int * self.eval_interval, num_evals=n_int + 1
+        )
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["policy_hidden"] = list(self.policy_hidden)
+        d["value_hidden"] = list(self.value_hidden)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> PPOConfig:
+        d = dict(d)
+        d["policy_hidden"] = tuple(d["policy_hidden"])
+        d["value_hidden"] = tuple(d["value_hidden"])
+        return cls(**d)
+
+
+PRESETS: dict[str, PPOConfig] = {
+    # The shipped policy's recipe (docs/training.md): the paper's PPO setup plus 0.5 m/s of
+    # velocity-observation noise while training (the lab's fed-back velocity is noisy).
+    "paper": PPOConfig(train_vel_noise=0.5),
+    # Seconds: for tests and a quick check of the pipeline; learns nothing useful.
+    "smoke": PPOConfig(
+        num_timesteps=8 * 32 * 10 * 2,
+        num_envs=32,
+        num_evals=3,
+        num_eval_envs=16,
+        unroll_length=10,
+        batch_size=32,
+        num_minibatches=2,
+        num_updates_per_batch=1,
+        policy_hidden=(16, 16),
+        value_hidden=(16, 16),
+    ),
+}
+
+
+def get_preset(name: str, **overrides) -> PPOConfig:
+    """A preset with fields replaced by the non-None ``overrides``."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    kw = {k: v for k, v in overrides.items() if v is not None}
+    return dataclasses.replace(PRESETS[name], **kw)

@@ -1,0 +1,187 @@
+"""Training run directories: checks before any compile, and opening one for a training segment.
+
+A run directory holds ``run.json`` (the full configuration), ``metrics.jsonl`` (one line per
+eval) and ``checkpoints/<step:012d>/`` (brax/orbax PPO checkpoints, one per eval, named by
+the global environment-step count). Resuming restarts from the latest complete checkpoint
+and continues the step count, so at most one eval interval is lost.
+
+``validate_run_dir`` is plain Python (train.py calls it before jax starts); ``open_run``
+imports jax and the environment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from jaxsat.training.config import PPOConfig
+
+__all__ = [
+    "RUN_FILE",
+    "METRICS_FILE",
+    "RUN_FORMAT",
+    "CHECKPOINT_DIR",
+    "RunError",
+    "Run",
+    "validate_run_dir",
+    "open_run",
+]
+
+RUN_FILE = "run.json"
+METRICS_FILE = "metrics.jsonl"
+RUN_FORMAT = "jaxsat-ppo-run/1"
+CHECKPOINT_DIR = "checkpoints"
+
+
+class RunError(RuntimeError):
+    """A run directory cannot be used (holds another run, nothing to resume, ...)."""
+
+
+def validate_run_dir(run_dir: Path, resume: bool) -> dict | None:
+    """Check a run directory before any compile; returns its run.json when resuming.
+
+    A new run needs a missing or empty directory; resuming needs a run.json written by
+    ``train_ppo``. Raises RunError with a message naming the problem.
+    """
+    run_dir = Path(run_dir)
+    if resume:
+        f = run_dir / RUN_FILE
+        if not f.is_file():
+            raise RunError(f"--resume {run_dir}: no {RUN_FILE} there (not a jaxsat training run)")
+        try:
+            info = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise RunError(f"--resume {run_dir}: {RUN_FILE} is unreadable ({e})") from e
+        if info.get("format") != RUN_FORMAT:
+            raise RunError(f"--resume {run_dir}: {RUN_FILE} has format {info.get('format')!r}")
+        return info
+    if run_dir.exists():
+        if not run_dir.is_dir():
+            raise RunError(f"output {run_dir} exists and is not a directory")
+        if any(run_dir.iterdir()):
+            what = "another training run" if (run_dir / RUN_FILE).exists() else "other files"
+            raise RunError(
+                f"output directory {run_dir} already holds {what}; choose a new --out, "
+                f"or continue that run with --resume {run_dir}"
+            )
+    return None
+
+
+@dataclasses.dataclass
+class Run:
+    """A run directory opened for one training segment (what ``open_run`` settled)."""
+
+    run_dir: Path
+    config: PPOConfig  # the configuration trained (a resumed run's, maybe re-sized)
+    seed: int
+    env_params: Any  # jaxsat.envs.WaypointParams
+    info: dict  # the run.json written
+    start_step: int = 0  # global step the segment starts from
+    restore: Path | None = None  # checkpoint the segment starts from
+    segment: int = 0  # 0 for a new run, k for the k-th resume
+    prior_wall_s: float = 0.0  # wall time of the earlier segments
+
+    @property
+    def resumed(self) -> bool:
+        return self.segment > 0
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.run_dir / CHECKPOINT_DIR
+
+    @property
+    def metrics_path(self) -> Path:
+        return self.run_dir / METRICS_FILE
+
+
+def open_run(
+    config: PPOConfig,
+    run_dir,
+    *,
+    seed: int = 0,
+    env_params=None,
+    resume: bool = False,
+    log: Callable[[str], None] = print,
+) -> Run:
+    """Validate ``run_dir``, settle the segment's configuration and (re)write its run.json.
+
+    A new run records config, seed and env_params (default: WaypointParams()); a resumed one
+    takes them from run.json (config.num_timesteps may extend the run, at the same interval)
+    and starts from the latest complete checkpoint.
+    """
+    run_dir = Path(run_dir)
+    info = validate_run_dir(run_dir, resume)
+    if resume:
+        run = _resumed_run(config, run_dir, info, log)
+    else:
+        run = _new_run(config, run_dir, seed, env_params)
+    run.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / RUN_FILE).write_text(json.dumps(run.info, indent=2))
+    return run
+
+
+def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params) -> Run:
+    import jax
+
+    from jaxsat.envs import WaypointParams
+    from jaxsat.training import checkpoints as ck
+
+    env_params = env_params if env_params is not None else WaypointParams()
+    info = {
+        "format": RUN_FORMAT,
+        "seed": int(seed),
+        "ppo": config.to_json(),
+        "env": ck.env_params_to_json(env_params),
+        "devices": jax.local_device_count(),
+        "segments": 1,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    return Run(run_dir, config, int(seed), env_params, info)
+
+
+def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
+    from jaxsat.envs import WaypointParams
+    from jaxsat.training import checkpoints as ck
+
+    # Only the total length may change on resume; the eval interval stays the same.
+    config = PPOConfig.from_json(info["ppo"]).resized(config.num_timesteps)
+    env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
+    start_step, restore = 0, None
+    latest = ck.latest_checkpoint(run_dir / CHECKPOINT_DIR)
+    if latest is None:
+        log(f"resume: no complete checkpoint in {run_dir}; starting from step 0")
+    else:
+        start_step, restore = latest
+        log(f"resume: from checkpoint {restore} (step {start_step:,})")
+    segment = int(info.get("segments", 1))
+    info = {**info, "segments": segment + 1, "ppo": config.to_json()}
+    return Run(
+        run_dir=run_dir,
+        config=config,
+        seed=int(info["seed"]),
+        env_params=env_params,
+        info=info,
+        start_step=start_step,
+        restore=restore,
+        segment=segment,
+        prior_wall_s=_prior_wall_time(run_dir / METRICS_FILE, start_step),
+    )
+
+
+def _prior_wall_time(metrics_path: Path, start_step: int) -> float:
+    """Largest wall time logged at or before ``start_step`` (the earlier segments' time)."""
+    prior = 0.0
+    if not metrics_path.exists():
+        return prior
+    for line in metrics_path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if rec.get("step", 0) <= start_step:
+            prior = max(prior, rec.get("wall_s", 0.0))
+    return prior
