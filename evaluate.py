@@ -279,11 +279,23 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def configure_jax() -> None:
+    """Process setup, before any compute: float64 for the SIM plant's ECI propagation and the
+    RTA quadratic program (JAX's 64-bit mode; the policy stays float32), quiet brax import."""
+    import jax
+
+    from jaxsat._compat import quiet_brax_import
+
+    jax.config.update("jax_enable_x64", True)
+    quiet_brax_import()
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help")):
         argv.insert(0, "run")
     args = build_parser().parse_args(argv)
+    configure_jax()
     try:
         return args.fn(args)
     except (ValueError, FileNotFoundError) as e:

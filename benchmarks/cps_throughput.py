@@ -19,11 +19,11 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-import jaxsat  # noqa: F401  (x64)
 from jaxsat.plants import CPSPlant, CWPlant, J2Plant
 
-GOAL = jnp.array([300.0, 0.0, 0.0])
+GOAL = np.array([300.0, 0.0, 0.0])
 
 
 def make_runner(plant, n_envs: int, steps: int):
@@ -57,6 +57,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 512])
     ap.add_argument("--lab-rate", type=float, default=100.0, help="CPS lab rate, Hz")
     a = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # the J2 plant's ECI propagation is float64
 
     sim = J2Plant()
     plants = {

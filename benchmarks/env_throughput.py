@@ -17,7 +17,6 @@ import sys
 import time
 
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
-os.environ.setdefault("JAXSAT_X64", "0")
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -49,8 +49,9 @@ def main():
     import numpy as np
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    import jaxsat  # noqa: F401  (x64)
     from jaxsat.plants import CWPlant, J2Plant
+
+    jax.config.update("jax_enable_x64", True)  # the J2 plant's ECI propagation is float64
 
     devices = jax.devices()[: args.devices]
     mesh = Mesh(np.array(devices), ("b",))

@@ -27,7 +27,6 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-import jaxsat  # noqa: E402,F401  (float64)
 from jaxsat.rta import solve_relaxed_qp  # noqa: E402
 from jaxsat.rta.instances import quadprog_reference, random_instances  # noqa: E402
 from jaxsat.rta.qp import DEFAULT_ITERS  # noqa: E402
@@ -191,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--horizon", type=int, default=2000, help="liveness sweep horizon, s")
     ap.add_argument("--seed", type=int, default=11, help="liveness sweep perturbation seed")
     args = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # the RTA quadratic program is float64
     print(
         f"jax {jax.__version__}, backend {jax.default_backend()}, "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}"

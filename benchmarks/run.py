@@ -7,7 +7,7 @@
 Rows (medians of --repeats timed runs after a warm-up/compile run, unless said otherwise):
 - env steps/s: WaypointEnv, jit(scan(vmap(step))) with fresh auto-reset, uniform random
   actions (as the peer's) and a 64x64 MLP policy, N envs split over every device
-  (benchmarks/env_throughput.py, in a fresh process with JAXSAT_X64=0 as training runs);
+  (benchmarks/env_throughput.py, in a fresh process with x64 off as training runs);
 - RTA filter solves/s: RTAFilter on random two-deputy states (each solve: both QP passes of one
   deputy), float64, jit(vmap);
 - SIM (J2) and CPS plant agent-seconds/s: 1 s control periods of N single-agent runs from
@@ -47,7 +47,6 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 VENVS = ROOT / ".benchvenvs"
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
-os.environ["JAXSAT_X64"] = "1"  # the RTA and the SIM plant are float64 (the env stays float32)
 sys.path.insert(0, str(HERE))
 
 import jax  # noqa: E402
@@ -97,7 +96,7 @@ def bench_env(n: int, steps: int, repeats: int, policy: str = "mlp") -> float:
         f"print(json.dumps(median_rate(make_jax_runner({n}, {steps}, {policy!r}), {n}, {steps}, "
         f"{repeats})))\n"
     )
-    env = dict(os.environ, JAXSAT_X64="0")
+    env = dict(os.environ, JAX_ENABLE_X64="0")
     p = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT
     )
@@ -294,6 +293,7 @@ def main(argv=None) -> int:
     ap.add_argument("--peer-seconds", type=float, default=5.0)
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     a = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # the RTA and the SIM plant are float64
     if a.quick:
         a.env_envs, a.rta_batch, a.plant_runs, a.sweep_runs = 4096, 2048, 128, 512
         a.no_training = True

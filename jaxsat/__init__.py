@@ -1,36 +1,30 @@
 """jaxsat: JAX-accelerated simulation and deep-RL control of satellites in close proximity.
 
-Precision: importing jaxsat enables JAX's 64-bit mode (``jax_enable_x64``) because ECI
-propagation and the RTA quadratic program need float64 (SPEC sections 3 and 5). Every module
-states its dtype explicitly: training and policies run in float32. Set the environment variable
-``JAXSAT_X64=0`` before importing to keep JAX in 32-bit mode (``train.py`` does: training needs
-no float64).
+Importing jaxsat has no side effects: it changes no JAX configuration or environment variable,
+imports neither jax nor brax, and prints nothing.
+
+Precision: training and policies run in float32 (every module states its dtype). The ECI
+propagation of the J2 plant and the RTA quadratic program need float64 (SPEC sections 3 and
+5), which JAX only provides in 64-bit mode: enable it before any computation with
+
+    import jax
+    jax.config.update("jax_enable_x64", True)   # or JAX_ENABLE_X64=1 in the environment
+
+(``evaluate.py`` and the benchmark and calibration scripts do so in ``main()``; ``train.py``
+leaves it off). Those float64 parts refuse to run with x64 off rather than compute in float32.
 """
 
 from __future__ import annotations
-
-import contextlib
-import io
-import os
-
-import jax
-
-# brax imports mujoco.mjx, whose optional GPU backend prints "Failed to import warp" to stdout
-# when the `warp` package is absent (always, on CPU). Import it once quietly.
-with contextlib.redirect_stdout(io.StringIO()):
-    try:
-        import mujoco.mjx.warp  # noqa: F401
-    except Exception:  # pragma: no cover - mujoco missing or broken: brax will say so
-        pass
-
-if os.environ.get("JAXSAT_X64", "1") != "0":
-    jax.config.update("jax_enable_x64", True)
 
 __version__ = "0.1.0"
 
 
 def load_policy(path=None):
-    """Deterministic shipped (or given) policy: obs (..., 6) -> action (..., 3) in [-1, 1]."""
+    """Deterministic shipped (or given) policy: obs (..., 6) -> action (..., 3) in [-1, 1].
+
+    Returns a ``jaxsat.training.checkpoints.LoadedPolicy``: callable, hashable, and carrying
+    the controller constants it was trained with (``.controller``).
+    """
     from jaxsat.training.checkpoints import load_policy as _load
 
     return _load(path)

@@ -19,6 +19,7 @@ import dataclasses
 import json
 import time
 
+import jax
 import numpy as np
 
 import jaxsat
@@ -228,6 +229,7 @@ def main(argv=None):
     )
     ap.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
     a = ap.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)  # the SIM plant's ECI propagation is float64
 
     policy = jaxsat.load_policy(a.policy)
     sim = J2Plant()

@@ -9,7 +9,10 @@ os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
-import jaxsat  # noqa: E402,F401  (enables x64 as the package does for users)
+# The tests check the J2 plant and the RTA QP in float64, which needs JAX's 64-bit mode;
+# `import jaxsat` leaves JAX's configuration alone, so the suite turns it on here (as
+# evaluate.py does in main()). Training-side code states float32 explicitly.
+jax.config.update("jax_enable_x64", True)
 
 
 @pytest.fixture(scope="session")

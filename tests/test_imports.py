@@ -1,0 +1,67 @@
+"""Importing jaxsat has no side effects; the brax shims in jaxsat._compat work and undo."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env
+    )
+
+
+@pytest.mark.parametrize(
+    "code, expected",
+    [
+        pytest.param(
+            "import os; before = dict(os.environ)\n"
+            "import jax, jaxsat, jaxsat.constants, jaxsat.paper, jaxsat.training\n"
+            "print(jax.config.jax_enable_x64, dict(os.environ) == before)",
+            "False True\n",
+            id="jaxsat: no jax config, env or output",
+        ),
+        pytest.param(
+            "import os, sys; before = dict(os.environ); sys.path.insert(0, '.')\n"
+            "import train\n"
+            "print('jax' in sys.modules, dict(os.environ) == before)",
+            "False True\n",  # configure_process() runs in main(), not at import
+            id="train.py: no jax, no env",
+        ),
+        pytest.param(
+            "from jaxsat._compat import quiet_brax_import\n"
+            "quiet_brax_import(); quiet_brax_import()\n"
+            "import brax.training.agents.ppo.train",
+            "",
+            id="quiet brax import",
+        ),
+    ],
+)
+def test_imports_have_no_side_effects(code, expected):
+    p = _python(code)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout == expected
+
+
+def test_patch_brax_ppo_replicates_on_pmap_axis_and_restores_jax():
+    import jax
+    import jax.numpy as jnp
+
+    from jaxsat._compat import patch_brax_ppo
+
+    before = vars(jax).get("device_put_replicated")
+    devices = jax.local_devices()
+    with patch_brax_ppo():
+        weak = jnp.asarray(2.0)  # a Python scalar: weakly typed
+        x = jax.device_put_replicated({"a": weak}, devices)["a"]
+    assert weak.weak_type and not x.weak_type
+    assert x.shape == (len(devices),) and x.sharding.spec == jax.sharding.PartitionSpec("i")
+    assert vars(jax).get("device_put_replicated") is before
