@@ -4,7 +4,7 @@
     python benchmarks/rta_throughput.py --standoff 1000      # closed-loop Exp-2 figures too
     python benchmarks/rta_throughput.py --sizes --liveness 1000   # roundabout-bias sweep only
 
-Instances: jaxsat.rta.instances.random_instances (1-3 neighbours plus the chief, separations
+Instances: benchmarks/harness/rta_instances.py (1-3 neighbours plus the chief, separations
 30-400 m, speeds 0-8 m/s, gamma3 1e2..1e8, ~11% hard-infeasible), float64. jaxsat solves the
 filter's form (4 collision rows, speed, acceleration, discrete-speed rows + the thrust box in
 closed form) with the default fixed iteration count, and with early exit; the reference is
@@ -18,7 +18,11 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: benchmarks.harness
 
 # One XLA host device per core: the vmapped batch is split across them (jaxsat.sharding).
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
@@ -27,8 +31,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks.harness.rta_instances import quadprog_reference, random_instances  # noqa: E402
 from jaxsat.rta import solve_relaxed_qp  # noqa: E402
-from jaxsat.rta.instances import quadprog_reference, random_instances  # noqa: E402
 from jaxsat.rta.qp import DEFAULT_ITERS  # noqa: E402
 from jaxsat.sharding import batch_mesh, batch_sharding  # noqa: E402
 
@@ -85,9 +89,9 @@ def qp_table(sizes, repeats, n_ref, seed=0):
 
 def standoff_table(n_runs, T=1000, delta=10.0, seed=11):
     """SPEC Exp-2 standoff on the CW plant with WaypointPD (same loop as the tests)."""
+    from benchmarks.harness.standoff import make_standoff, perturbed
     from jaxsat.controllers import WaypointPD
     from jaxsat.rta import RTAFilter, RTAParams
-    from jaxsat.rta.standoff import make_standoff, perturbed
 
     s, w = perturbed(n_runs, seed=seed, delta=delta)
     print(f"\nExp-2 standoff, {n_runs} runs, starts/waypoints +-{delta} m, {T} s, CW dt = 1 s")
@@ -120,9 +124,9 @@ def liveness_table(n_runs, betas, kvs, T=2000, delta=10.0, seed=11):
     time the later deputy finished; "off" rows (no filter) give the reference time; over: runs
     with a separation below r_c - 0.5 m or a speed above v_c + 0.05 m/s at some step.
     """
+    from benchmarks.harness.standoff import make_standoff, perturbed
     from jaxsat.controllers import WaypointPD
     from jaxsat.rta import RTAFilter, RTAParams
-    from jaxsat.rta.standoff import make_standoff, perturbed
 
     P = RTAParams()
     s, w = perturbed(n_runs, seed=seed, delta=delta)

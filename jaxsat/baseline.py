@@ -166,62 +166,52 @@ def format_baseline(result: dict) -> str:
     return "\n".join(lines)
 
 
-def exp1_legs(policy, params: WaypointParams | None = None, num_steps: int | None = None):
-    """Fly the Exp-1 waypoint tour with one agent; each goal switch keeps the velocity.
+def exp1_legs(policy, params: WaypointParams | None = None):
+    """Fly the Exp-1 waypoint tour with one agent through the scenario runner (the closed-loop
+    core on the CW plant); each goal switch keeps the velocity.
 
-    Returns a dict: per-leg reached (bool), time_s, peak_speed, plus overall peak_speed,
-    time_s, distance_m, delta_v. A leg ends when |dr - goal| < params.success_radius or at
-    params.max_time.
+    A leg ends when |dr - goal| < params.success_radius or after params.max_time s (a missed
+    leg). Returns a dict: per-leg reached (bool), time_s, peak_speed, plus overall
+    targets_reached, peak_speed, time_s, distance_m, delta_v. Float64 when JAX's x64 mode
+    is on, else float32 (training runs without it).
     """
+    from jaxsat.experiment import run_scenario
+    from jaxsat.loop import Controller
+    from jaxsat.plants.cw import CWPlant
+    from jaxsat.scenarios import AgentSpec, Scenario
+
     params = params if params is not None else WaypointParams()
-    env = WaypointEnv(params)
-    num_steps = params.max_steps if num_steps is None else num_steps
-
-    @jax.jit
-    def leg(state):
-        def body(s, _):
-            ended = s.done > 0
-            nxt = env.step(s, policy(s.obs[None])[0])
-            nxt = jax.tree.map(lambda a, b: jnp.where(ended, b, a), nxt, s)
-            return nxt, None
-
-        return jax.lax.scan(body, state, None, length=num_steps)[0]
-
-    state = env.reset_to(
-        jnp.asarray(EXP1_START), jnp.asarray(EXP1_WAYPOINTS[0]), jax.random.PRNGKey(0)
+    sc = Scenario(
+        name="exp1-legs",
+        agents=(AgentSpec(EXP1_START, EXP1_WAYPOINTS),),
+        plant="cw",
+        acceptance_radius=params.success_radius,
+        waypoint_timeout=params.max_time,
     )
+    dtype = "float64" if jax.config.jax_enable_x64 else "float32"
+    plant = CWPlant(n=params.n, dt=params.dt, mass=params.mass, dtype=dtype)
+    ctrl = Controller(f_c=params.f_c, obs_position_scale=params.obs_position_scale)
+    res = run_scenario(sc, policy, plant=plant, config=ctrl, trajectory=True)
+    tr = {k: v[0] for k, v in res["trajectory"].items()}  # run 0, (T, ...)
+    alive = tr["running"][:, 0]
+    idx = tr["wp_index"][:, 0]
+    speed = np.linalg.norm(tr["true"][:, 0, 3:], axis=-1)
+    dt_tick = np.diff(np.concatenate([[0.0], tr["t"]]))
     legs = []
-    t_prev = 0.0
-    for i, wp in enumerate(EXP1_WAYPOINTS):
-        if i > 0:
-            es = state.pipeline_state
-            goal = jnp.asarray(wp, es.goal.dtype)
-            rel = env.plant.observe(es.plant)[0]
-            es = es.replace(
-                goal=goal,
-                success=jnp.zeros_like(es.success),
-                peak_speed=jnp.zeros_like(es.peak_speed),
-                t=jnp.zeros_like(es.t),
-            )
-            state = state.replace(
-                pipeline_state=es, obs=env._obs(rel, goal), done=jnp.zeros_like(state.done)
-            )
-        state = leg(state)
-        es = jax.device_get(state.pipeline_state)
+    for i in range(len(EXP1_WAYPOINTS)):
+        on = alive & (idx == i)
         legs.append(
             {
-                "reached": bool(es.success > 0.5),
-                "time_s": float(es.t),
-                "peak_speed": float(es.peak_speed),
+                "reached": bool(np.any(tr["reached"][:, 0] & on)),
+                "time_s": float(dt_tick[on].sum()),
+                "peak_speed": float(speed[on].max()) if on.any() else 0.0,
             }
         )
-        t_prev += float(es.t)
-    es = jax.device_get(state.pipeline_state)
     return {
         "legs": legs,
         "targets_reached": sum(leg_["reached"] for leg_ in legs),
-        "time_s": t_prev,
+        "time_s": float(res["time_s"][0]),
         "peak_speed": max(leg_["peak_speed"] for leg_ in legs),
-        "distance_m": float(es.distance),
-        "delta_v": float(es.delta_v),
+        "distance_m": float(res["distance_m"][0]),
+        "delta_v": float(res["delta_v"][0]),
     }

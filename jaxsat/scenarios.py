@@ -20,11 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.validation import check_positive, check_vector, read_mapping_file
 
 __all__ = ["AgentSpec", "Scenario", "PLANTS", "EXPERIMENTS", "experiment", "load_scenario"]
 
-PLANTS = ("cw", "sim", "cps")
+PLANTS = PLANT_NAMES  # the plant registry's presets (jaxsat.plants.registry)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from benchmarks.harness.rta_instances import quadprog_reference
+from benchmarks.harness.standoff import N_RUNS, START, WPS, make_standoff, perturbed
 from jaxsat.controllers import WaypointPD
 from jaxsat.plants.cw import N_DEFAULT
 from jaxsat.rta import RTAFilter, RTAParams, roundabout_bias, rta_rows
 from jaxsat.rta.barriers import accel_row, collision_rows, discrete_speed_row, speed_row
-from jaxsat.rta.instances import quadprog_reference
-from jaxsat.rta.standoff import N_RUNS, START, WPS, make_standoff, perturbed
 
 P = RTAParams()
 N = N_DEFAULT

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from benchmarks.harness.rta_instances import hard_infeasible, quadprog_reference, random_instances
 from jaxsat.plants.cw import N_DEFAULT
 from jaxsat.rta import RTAParams, qp_objective, qp_residual, rta_rows, solve_relaxed_qp
-from jaxsat.rta.instances import hard_infeasible, quadprog_reference, random_instances
 from jaxsat.rta.qp import DEFAULT_ITERS
 
 N_INST = 10_000

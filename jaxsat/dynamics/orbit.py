@@ -127,7 +127,7 @@ def hill_to_eci(chief, hill):
     return chief + hill_to_eci_rel(chief, jnp.asarray(hill))
 
 
-def elements_to_eci(a, e, inc, raan, argp, nu, mu=MU_EARTH):
+def elements_to_eci(a, e, inc, raan, argp, nu, *, mu=MU_EARTH):
     """ECI state (6,) (m, m/s) from classical elements: a (m), e, inc/raan/argp/nu (rad).
 
     Perifocal position/velocity rotated by R3(raan) R1(inc) R3(argp). No validation here
@@ -187,7 +187,7 @@ def _materialize(values, one):
     return tuple(v / one for v in values)
 
 
-def _relative_rhs(y, u, inv_m, one, mu, r_e, j2):
+def _relative_rhs(y, u, inv_m, one, *, mu, r_e, j2):
     """Chief ECI + deputy ECI-offset derivatives, components (tuples of 6 arrays).
 
     y = (chief (6 arrays of shape ()), d (6 arrays of shape (A,))); u = Hill thrust (3 arrays (A,)),
@@ -217,7 +217,7 @@ def _relative_rhs(y, u, inv_m, one, mu, r_e, j2):
 
 
 def j2_relative_substeps(
-    chief, d_eci, thrust_hill, h, nsteps, mass, mu=MU_EARTH, r_e=R_EARTH, j2=J2_EARTH, unroll=1
+    chief, d_eci, thrust_hill, h, nsteps, mass, *, mu=MU_EARTH, r_e=R_EARTH, j2=J2_EARTH, unroll=1
 ):
     """RK4-propagate chief and deputies nsteps x h seconds under constant Hill-frame thrust.
 
@@ -234,7 +234,7 @@ def j2_relative_substeps(
     h = jnp.asarray(h, dtype)
     r2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
     one = r2 / r2  # exactly 1.0, but not a compile-time constant
-    f = lambda y: _relative_rhs(y, u, inv_m, one, mu, r_e, j2)
+    f = lambda y: _relative_rhs(y, u, inv_m, one, mu=mu, r_e=r_e, j2=j2)
     if nsteps > 0:
         c, d = jax.lax.fori_loop(0, nsteps, lambda _, y: rk4_step(f, y, h), (c, d), unroll=unroll)
     return jnp.stack(c, axis=-1), jnp.stack(d, axis=-1)

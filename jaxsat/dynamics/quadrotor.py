@@ -327,7 +327,7 @@ def hermite_reference(p0, v0, p1, v1, T, tau):
     return p, v
 
 
-def tracking_command(p_ref, v_ref, a_ff, p_meas, v_meas, kp, kd):
+def tracking_command(p_ref, v_ref, a_ff, p_meas, v_meas, *, kp, kd):
     """PD + feed-forward: a_ff + kp (p_ref - p_meas) + kd (v_ref - v_meas) -> (..., 3) m/s^2."""
     kp = jnp.asarray(kp, p_ref.dtype)
     kd = jnp.asarray(kd, p_ref.dtype)
@@ -376,7 +376,7 @@ def braking_speed(gap, brake_accel, reaction_time):
     return jnp.where(gap >= 0, inside, -jnp.sqrt(2.0 * brake_accel * jnp.maximum(-gap, 0.0)))
 
 
-def lab_safety_filter(p, v, a_cmd, active, lo, hi, sp: SafetyParams):
+def lab_safety_filter(p, v, a_cmd, active, *, lo, hi, sp: SafetyParams):
     """Lab RTA on the commanded accelerations -> (a (A, 3), intervened (A,) bool).
 
     p, v (A, 3): measured lab state, m, m/s; a_cmd (A, 3) m/s^2; active (A,) bool marks real

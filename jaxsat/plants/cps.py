@@ -257,9 +257,9 @@ class CPSPlant(WrappedPlant):
                 meas = self._measure(buf, self.ctrl_window, h)
                 p_m, v_m = meas[:, :3], meas[:, 3:]
                 ff = a_ff if qp.feedforward else jnp.zeros_like(a_ff)
-                u = tracking_command(pr0, vr0, ff, p_m, v_m, kp, kd)
+                u = tracking_command(pr0, vr0, ff, p_m, v_m, kp=kp, kd=kd)
                 if sp.enabled:
-                    u, inter = lab_safety_filter(p_m, v_m, u, mask, lo, hi, sp)
+                    u, inter = lab_safety_filter(p_m, v_m, u, mask, lo=lo, hi=hi, sp=sp)
                 else:
                     inter = jnp.zeros((A,), bool)
                 u = clip_acceleration(u, qp.accel_h_max, qp.accel_z_max)

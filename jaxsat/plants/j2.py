@@ -70,7 +70,7 @@ class ChiefOrbit:
             rad(self.raan_deg),
             rad(self.argp_deg),
             rad(self.nu_deg),
-            mu,
+            mu=mu,
         )
 
 
@@ -142,7 +142,15 @@ class J2Plant(Plant):
     def advance(self, state: J2State, thrust, h, nsteps: int) -> J2State:
         """Propagate nsteps RK4 substeps of h s under constant Hill thrust (A, 3) N (no timing)."""
         chief, d = j2_relative_substeps(
-            state.chief, state.d_eci, thrust, h, nsteps, self.mass, self.mu, self.r_e, self.j2
+            state.chief,
+            state.d_eci,
+            thrust,
+            h,
+            nsteps,
+            self.mass,
+            mu=self.mu,
+            r_e=self.r_e,
+            j2=self.j2,
         )
         return state.replace(chief=chief, d_eci=d, t=state.t + h * nsteps)
 

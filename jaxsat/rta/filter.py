@@ -123,8 +123,8 @@ class RTAFilter:
         brake = jnp.clip(-p.mass * rel[:, 3:] / p.dt, -p.f_c, p.f_c)
         a_nom = jnp.where(fault[:, None], brake, nominal)
 
-        u, G, h, res = jax.vmap(self._one, in_axes=(0, None, None, 0, 0, 0, None))(
-            rel, others, others_acc, acc, a_nom, valid, n
+        u, G, h, res = jax.vmap(self._one, in_axes=(0, None, 0, 0, 0, None))(
+            rel, (others, others_acc), acc, a_nom, valid, n
         )
         thrust = jnp.clip(u, -p.f_c, p.f_c)
         u_ok = _all_finite(thrust) & state_ok
@@ -146,8 +146,11 @@ class RTAFilter:
         )
         return thrust, info
 
-    def _one(self, own, others, others_acc, own_acc, a_nom, valid, n):
-        """One deputy -> (u (3,) QP solution, G (K,3), h (K,) final rows, residual ())."""
+    def _one(self, own, obstacles, own_acc, a_nom, valid, n):
+        """One deputy -> (u (3,) QP solution, G (K,3), h (K,) final rows, residual ()).
+
+        obstacles: (states (M, 6), accelerations (M, 3)) of the other deputies and the chief."""
+        others, others_acc = obstacles
         p = self.params
         a = a_nom
         if p.roundabout:

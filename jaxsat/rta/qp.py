@@ -91,7 +91,7 @@ def _ridge_ls(G, r, sg, mask):
     return jnp.stack([y0, y1, y2])
 
 
-def piece_solve(G, h, u_nom, gamma, mask, box=None, box_mask=None):
+def piece_solve(G, h, u_nom, gamma, mask, *, box=None, box_mask=None):
     """Minimiser of one quadratic piece of F -> u (3,). Differentiable.
 
     Rows A = mask (k,) bool enter as gamma (h_k - G_k u)^2. With box (3,), box_mask (3,) in
@@ -116,7 +116,7 @@ def _masks(G, h, u, box):
     return mask, jnp.where(u > box, 1.0, jnp.where(u < -box, -1.0, 0.0)).astype(u.dtype)
 
 
-def _line_search(G, h, u_nom, gamma, u, d, box=None):
+def _line_search(G, h, u_nom, gamma, u, d, *, box=None):
     """Exact minimiser t >= 0 of F(u + t d) (piecewise quadratic in t) -> ()."""
     r = h - _mv(G, u)  # row k is active at t iff r_k - t s_k > 0
     s = _mv(G, d)
@@ -153,17 +153,17 @@ def _line_search(G, h, u_nom, gamma, u, d, box=None):
 def _newton_step(G, h, u_nom, gamma, box, u):
     """One semismooth Newton step -> (next iterate, converged flag)."""
     mask, bmask = _masks(G, h, u, box)
-    u_a = piece_solve(G, h, u_nom, gamma, mask, box, bmask)
+    u_a = piece_solve(G, h, u_nom, gamma, mask, box=box, box_mask=bmask)
     mask_a, bmask_a = _masks(G, h, u_a, box)
     done = jnp.all(mask_a == mask)
     if box is not None:
         done = done & jnp.all(bmask_a == bmask)
     d = u_a - u
-    u_next = jnp.where(done, u_a, u + _line_search(G, h, u_nom, gamma, u, d, box) * d)
+    u_next = jnp.where(done, u_a, u + _line_search(G, h, u_nom, gamma, u, d, box=box) * d)
     return u_next, done
 
 
-def _newton_iterations(G, h, u_nom, gamma, box, u0, iters, early_exit):
+def _newton_iterations(G, h, u_nom, gamma, *, box, u0, iters, early_exit):
     """iters Newton steps (early_exit: a while loop that stops once the active set is
     self-consistent, i.e. at the exact minimiser, with iters as the cap)."""
     if not early_exit:
@@ -216,9 +216,9 @@ def solve_relaxed_qp(
     sg = jax.lax.stop_gradient
     sbox = None if box is None else sg(box)
     args = (sg(G), sg(h), sg(u_nom), sg(gamma))
-    u_it = _newton_iterations(*args, sbox, sg(start), iters, early_exit)
+    u_it = _newton_iterations(*args, box=sbox, u0=sg(start), iters=iters, early_exit=early_exit)
     mask, bmask = _masks(sg(G), sg(h), u_it, sbox)
-    u = piece_solve(G, h, u_nom, gamma, mask, box, bmask)
+    u = piece_solve(G, h, u_nom, gamma, mask, box=box, box_mask=bmask)
     # Safeguard (only matters if iters was too small to converge): never return a point worse
     # than the last iterate, which the exact line searches make monotonically decreasing in F.
     f_it = qp_objective(*args, u_it, sbox)
@@ -234,4 +234,4 @@ def qp_residual(G, h, u_nom, gamma, u, box=None):
     """
     G, h, u_nom, gamma, box = _prepare(G, h, u_nom, gamma, box)
     mask, bmask = _masks(G, h, u, box)
-    return jnp.max(jnp.abs(piece_solve(G, h, u_nom, gamma, mask, box, bmask) - u))
+    return jnp.max(jnp.abs(piece_solve(G, h, u_nom, gamma, mask, box=box, box_mask=bmask) - u))

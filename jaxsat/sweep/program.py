@@ -7,7 +7,10 @@ constant ones are passed once. Both are jit arguments (data): new values, the sa
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -24,26 +27,38 @@ def _merge(treedef, mask, const, batched):
     return jax.tree.unflatten(treedef, leaves)
 
 
-@functools.partial(jax.jit, static_argnames=("treedef", "mask", "policy", "num_steps", "mesh"))
-def _chunk_program(treedef, mask, policy, num_steps, mesh, controller, const, keys, batched):
+@dataclasses.dataclass(frozen=True)
+class ChunkSpec:
+    """The static part of a chunk program: the per-run (plant, rta, task) tree structure, which
+    of its leaves are batched, the policy, the loop length and the device mesh (or None)."""
+
+    treedef: Any
+    mask: tuple[bool, ...]
+    policy: Callable
+    num_steps: int
+    mesh: Any = None
+
+
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _chunk_program(spec: ChunkSpec, controller, const, keys, batched):
     """Blocks of runs: keys (NB, B, 2) and the varying leaves (NB, B, ...) -> summaries
     (NB, B). Blocks run one after another on each device (lax.map), runs within a block in a
     vmap; const holds the leaves shared by every run (None where batched)."""
 
     def one(key, bl, const):
-        plant, rta, task = _merge(treedef, mask, const, bl)
-        loop = ClosedLoop(plant, policy=policy, rta=rta, controller=controller)
-        s = run_task(loop, task, key, num_steps)[0]
+        plant, rta, task = _merge(spec.treedef, spec.mask, const, bl)
+        loop = ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller)
+        s = run_task(loop, task, key, spec.num_steps)[0]
         return {k: s[k] for k in METRICS}
 
     def blocks(keys, batched, const):
         block = jax.vmap(one, in_axes=(0, 0, None))
         return jax.lax.map(lambda b: block(b[0], b[1], const), (keys, batched))
 
-    if mesh is not None:
+    if spec.mesh is not None:
         from jaxsat.sharding import shard_map_batch
 
-        blocks = shard_map_batch(blocks, mesh, n_batched=2, n_replicated=1)
+        blocks = shard_map_batch(blocks, spec.mesh, n_batched=2, n_replicated=1)
     return blocks(keys, batched, const)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from jaxsat.experiment import METRICS, RunConfig
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
-from jaxsat.sweep.program import _chunk_program, _layout, run_keys
+from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
 from jaxsat.sweep.progress import Progress
 from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, ParquetStore, _columns
 
@@ -109,12 +109,11 @@ def run_sweep(
             keys = run_keys(design.seed, ids[idx])
             blk = lambda a, shape=(per_chunk, b): a.reshape(shape + a.shape[1:])  # noqa: E731
             put = (lambda a: shard_batch(a, mesh)) if ndev > 1 else jnp.asarray
+            spec = ChunkSpec(
+                g.treedef, g.batched_mask, policy, g.num_steps, mesh if ndev > 1 else None
+            )
             res = _chunk_program(
-                g.treedef,
-                g.batched_mask,
-                policy,
-                g.num_steps,
-                mesh if ndev > 1 else None,
+                spec,
                 config,
                 list(g.const),
                 put(blk(keys)),

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsat.plants.cw import N_DEFAULT
+from jaxsat.constants import N_DEFAULT
 from jaxsat.rta.barriers import RTAParams, rta_rows
 
 __all__ = ["hard_infeasible", "quadprog_reference", "random_instances"]
