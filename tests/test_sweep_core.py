@@ -1,0 +1,88 @@
+"""Sweeps on the closed-loop core: the registry's plants, parameters as data (one program)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jaxsat.sweep import FACTORS, SweepDesign, plan, run_sweep
+from jaxsat.sweep.program import _chunk_program
+from tests.test_sweep import pd_policy
+
+
+def _design(factors, scenario="exp1", replicates=2, name="d"):
+    return SweepDesign.from_dict(
+        {"name": name, "scenario": scenario, "replicates": replicates, "factors": factors}
+    )
+
+
+def test_factor_table_is_derived_from_the_config_fields():
+    from jaxsat.dynamics.quadrotor import GustParams
+    from jaxsat.params import data_fields, static_fields
+    from jaxsat.rta import RTAParams
+
+    for f in ("r_c", "v_c", "g0", "gamma3", "beta", "active_tol", "mass", "dt"):
+        assert FACTORS[f].batched and f in data_fields(RTAParams)
+    for f in ("roundabout", "discrete_speed"):
+        assert not FACTORS[f].batched and f in static_fields(RTAParams)
+    for f in ("sigma_h", "sigma_v", "tau"):
+        assert FACTORS[f"gust_{f}"].batched and f in data_fields(GustParams)
+    assert not FACTORS["mocap_latency"].batched  # a whole number of lab samples: structure
+    assert FACTORS["jitter"].batched and FACTORS["waypoint_timeout"].batched
+
+
+@pytest.mark.parametrize(
+    "factors, programs",
+    [
+        # formerly one program per level ("separate"), now data: one program
+        ({"plant": ["sim"], "jitter": [0.05, 0.1], "waypoint_timeout": [400.0, 500.0]}, 1),
+        (
+            {"plant": ["cps"], "gust_sigma_h": [0.02, 0.04, 0.08], "mocap_noise_std": [1e-4, 2e-4]},
+            1,
+        ),
+        ({"plant": ["sim"], "orbit_inc_deg": [30.0, 51.6, 97.0], "mass": [1.0, 2.0]}, 1),
+        # structure still splits: a latency of 0 has no hold substep; capture latency in samples
+        ({"plant": ["sim"], "latency": [0.0, 0.1]}, 2),
+        ({"plant": ["cps"], "mocap_latency": [0.01, 0.02]}, 2),
+        ({"plant": ["sim"], "rta": [True], "roundabout": [True, False], "r_c": [40.0, 60.0]}, 2),
+    ],
+)
+def test_data_factors_share_one_program(factors, programs):
+    assert len(plan(_design(factors))) == programs
+
+
+def test_a_formerly_separate_factor_runs_as_one_compiled_program():
+    # jitter and the waypoint timeout were "separate" (recompiling) factors before; these
+    # jitters need the same substep counts per tick (n_new = ceil((1 + jitter - 0.1) / 1) = 1)
+    d = _design(
+        {
+            "plant": ["sim"],
+            "substep": [1.0],
+            "jitter": [0.02, 0.1],
+            "waypoint_timeout": [300.0, 500.0],
+        },
+        replicates=3,
+    )
+    assert len(plan(d)) == 1
+    before = _chunk_program._cache_size()
+    t = run_sweep(d, pd_policy, progress=False).to_pydict()
+    assert _chunk_program._cache_size() - before == 1
+    assert t["run_id"] == list(range(12))
+    time_s = np.asarray(t["time_s"]).reshape(4, 3)
+    assert np.all(time_s.std(axis=1) > 0)  # every replicate its own jitter draws
+    # the jitter value reaches the plant: the wider jitter spreads the tour time more
+    assert time_s[2:].std() > time_s[:2].std()
+
+
+def test_sim_sweep_replicates_match_the_scenario_runner():
+    """A sweep's `sim` is the registry's LINCS SIM preset, the one evaluate.py runs."""
+    import jaxsat
+    from jaxsat.experiment import run_scenario
+    from jaxsat.scenarios import experiment
+
+    policy = jaxsat.load_policy()
+    t = run_sweep(_design({"plant": ["sim"]}, replicates=4), policy, progress=False).to_pydict()
+    times = np.asarray(t["time_s"])
+    assert np.unique(times).size == 4  # timing jitter: four distinct runs
+    ref = run_scenario(experiment("exp1", "sim"), policy, runs=8, seed=0)["time_s"]
+    assert abs(times.mean() - ref.mean()) < 1.0, (times, ref)
