@@ -30,6 +30,7 @@ __all__ = [
     "make_plant",
     "make_filter",
     "scenario_task",
+    "controller_for",
     "run_scenario",
     "summarize",
     "METRICS",
@@ -70,6 +71,30 @@ def make_filter(scenario: Scenario, **params):
     return RTAFilter(RTAParams(**params))
 
 
+def controller_for(policy, plant, config: Controller | None = None) -> Controller:
+    """The controller constants to run `policy` with on `plant`: `config`, or (None) the
+    policy's own f_c and observation scale (a ``LoadedPolicy`` records them; else the
+    defaults). Refuses (ValueError) a policy trained with another f_c, observation scale,
+    mass or control period than these and the plant's."""
+    from jaxsat.training.policy import check_policy_constants
+
+    trained = getattr(policy, "controller", None)
+    if config is None:
+        config = (
+            Controller()
+            if trained is None
+            else Controller(f_c=trained.f_c, obs_position_scale=trained.obs_position_scale)
+        )
+    check_policy_constants(
+        policy,
+        f_c=config.f_c,
+        mass=float(plant.mass),
+        dt=float(plant.dt),
+        obs_position_scale=config.obs_position_scale,
+    )
+    return config
+
+
 def scenario_task(scenario: Scenario) -> WaypointTask:
     """The scenario's waypoint task (float64 arrays; counts static)."""
     arr = scenario.arrays()
@@ -103,7 +128,7 @@ def run_scenario(
     seed: int = 0,
     plant: Plant | None = None,
     rta: Any = None,
-    config: Controller = Controller(),
+    config: Controller | None = None,
     trajectory: bool = False,
     keys: jax.Array | None = None,
     mesh: Any = None,
@@ -117,11 +142,13 @@ def run_scenario(
     per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays.
     mesh: a ``jaxsat.sharding.batch_mesh()`` to split the runs over its devices (the batch is
     padded to a multiple of the device count; results are the same as unsharded).
+    config: the controller constants (default: the policy's, see ``controller_for``).
     """
     if runs < 1:
         raise ValueError(f"run_scenario: runs must be >= 1, got {runs}")
     plant = make_plant(scenario) if plant is None else plant
     rta = make_filter(scenario) if (rta is None and scenario.rta) else rta
+    config = controller_for(policy, plant, config)
     if keys is None:
         keys = jax.random.split(jax.random.PRNGKey(seed), runs)
     num_steps = horizon_steps(scenario.horizon_s, plant.dt)

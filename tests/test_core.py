@@ -135,3 +135,24 @@ def test_tree_where_selects_per_leading_index():
     old = {"a": jnp.zeros((3, 2)), "b": jnp.zeros(3)}
     out = tree_where(jnp.array([True, False, True]), new, old)
     assert out["a"][:, 0].tolist() == [1, 0, 1] and out["b"].tolist() == [1, 0, 1]
+
+
+def test_runner_adopts_the_policys_controller_and_refuses_other_physics():
+    from jaxsat.experiment import controller_for, run_scenario
+    from jaxsat.scenarios import experiment
+    from jaxsat.training.policy import ControllerConstants, LoadedPolicy
+
+    def fn(obs):
+        return jnp.zeros(obs.shape[:-1] + (3,))
+
+    two_newton = LoadedPolicy(fn, ControllerConstants(f_c=2.0, obs_position_scale=500.0))
+    c = controller_for(two_newton, CWPlant())
+    assert (c.f_c, c.obs_position_scale) == (2.0, 500.0)  # adopted, not silently 1 N
+    with pytest.raises(ValueError, match="f_c"):
+        controller_for(two_newton, CWPlant(), Controller(f_c=1.0))
+    heavy = LoadedPolicy(fn, ControllerConstants(mass=2.0))
+    with pytest.raises(ValueError, match="mass"):
+        run_scenario(experiment("exp1", "cw"), heavy)
+    slow = LoadedPolicy(fn, ControllerConstants(dt=0.5))
+    with pytest.raises(ValueError, match="dt"):
+        run_scenario(experiment("exp1", "sim"), slow)

@@ -9,7 +9,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsat.experiment import METRICS, RunConfig
+from jaxsat.experiment import METRICS, RunConfig, controller_for
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
@@ -38,7 +38,7 @@ def run_sweep(
     progress: bool = True,
     policy_id: str = "",
     max_chunks: int | None = None,
-    config: RunConfig = RunConfig(),
+    config: RunConfig | None = None,
     log: Callable[[str], None] | None = None,
 ):
     """Run (or resume) a sweep; returns the results table (pyarrow.Table sorted by run_id).
@@ -48,6 +48,8 @@ def run_sweep(
     the blocks over (default: all of ``jax.devices()``; pass a one-device mesh to pin one).
     policy_id: recorded in the manifest; resuming with another policy is refused.
     max_chunks: stop after computing this many chunks (re-run to continue).
+    config: controller constants (default: the policy's; a policy trained with another f_c,
+    observation scale, mass or period than a run's plant is refused before any compute).
     """
     import pyarrow as pa
 
@@ -57,6 +59,9 @@ def run_sweep(
     mesh = batch_mesh() if mesh is None else mesh
     ndev = mesh.size
     groups = plan(design)
+    for g in groups:  # every distinct plant of the design, before any compute
+        for v in np.unique(g.variant, return_index=True)[1]:
+            config = controller_for(policy, g.run(int(v))[0], config)
     pts = expand(design)
     columns = _columns(design)
     manifest = {
