@@ -21,8 +21,9 @@ import sys
 import time
 from pathlib import Path
 
+from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
+
 EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
-PLANT_NAMES = ("cw", "sim", "cps")
 
 
 def _positive_int(name):

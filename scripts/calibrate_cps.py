@@ -25,7 +25,8 @@ import numpy as np
 import jaxsat
 from jaxsat.experiment import run_scenario
 from jaxsat.paper import cps_over_sim
-from jaxsat.plants import CPSPlant, J2Plant
+from jaxsat.plants import CPSPlant, Timing
+from jaxsat.plants.registry import make_plant
 from jaxsat.scenarios import experiment
 
 PAPER = cps_over_sim("exp1")  # the paper's Exp-1 CPS / SIM ratios
@@ -103,7 +104,7 @@ def edge(policy, runs, seeds, gusts=EDGE_GUSTS, vratio=3.0):
 
 def settings(quick: bool, stage: str):
     """(label, CPSPlant overrides) pairs: the defaults, then one factor at a time."""
-    d = CPSPlant(inner=J2Plant())
+    d = make_plant("cps")
     g, m, q = d.gust, d.mocap, d.quad
     out = [("defaults", {})]
     if quick:
@@ -228,11 +229,20 @@ def main(argv=None):
         "--edge-vratio", type=float, default=3.0, help="sigma_v / sigma_h for --stage edge"
     )
     ap.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
+    ap.add_argument(
+        "--timing",
+        choices=("sync", "sim"),
+        default="sync",
+        help="inner J2 plant timing: sync (1 s ticks, the documented stages 1-5) or sim (the "
+        "registry's LINCS SIM timing, as evaluate.py; the edge stage always uses it)",
+    )
     a = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)  # the SIM plant's ECI propagation is float64
 
     policy = jaxsat.load_policy(a.policy)
-    sim = J2Plant()
+    # the registry's "sim" preset; --timing sync: the same J2 plant with synchronous 1 s ticks
+    # (no jitter, no latency), as the calibration stages 1-5 of docs/cps.md ran it
+    sim = make_plant("sim", overrides={"timing": Timing()} if a.timing == "sync" else None)
     if a.figures:
         figures(policy, sim, a.figures, a.seed)
         return
