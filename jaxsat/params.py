@@ -34,6 +34,7 @@ __all__ = [
     "data_fields",
     "is_config",
     "require_x64",
+    "normalize_field",
 ]
 
 
@@ -88,6 +89,13 @@ def config(
         return cls
 
     return wrap if cls is None else wrap(cls)
+
+
+def normalize_field(obj, name: str, value) -> None:
+    """In a frozen dataclass's ``__post_init__`` only: store the canonical form of a field the
+    user gave in another form (e.g. a list as a tuple of floats). Not a way to change an object
+    after construction: configs are immutable, ``replace`` makes validated copies."""
+    obj.__dict__[name] = value
 
 
 def is_config(obj) -> bool:

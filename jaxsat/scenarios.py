@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.validation import check_positive, check_vector, read_mapping_file
 
@@ -38,7 +39,7 @@ class AgentSpec:
 
     def __post_init__(self):
         start = check_vector("AgentSpec", "start", self.start, (3,))
-        object.__setattr__(self, "start", tuple(float(v) for v in start))
+        normalize_field(self, "start", tuple(float(v) for v in start))
         if len(self.waypoints) == 0:
             raise ValueError("AgentSpec.waypoints must hold at least one waypoint, got none")
         wps = []
@@ -46,7 +47,7 @@ class AgentSpec:
             wps.append(
                 tuple(float(v) for v in check_vector("AgentSpec", f"waypoints[{i}]", w, (3,)))
             )
-        object.__setattr__(self, "waypoints", tuple(wps))
+        normalize_field(self, "waypoints", tuple(wps))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,7 +74,7 @@ class Scenario:
         check_positive(o, "position_bound", self.position_bound)
         check_positive(o, "keep_out_radius", self.keep_out_radius, allow_zero=True)
         agents = tuple(a if isinstance(a, AgentSpec) else AgentSpec(**a) for a in self.agents)
-        object.__setattr__(self, "agents", agents)
+        normalize_field(self, "agents", agents)
         if not agents:
             raise ValueError(f"{o}: agents must hold at least one deputy")
         b = self.position_bound

@@ -28,7 +28,7 @@ from flax import struct
 from jaxsat.constants import DEPUTY_MASS, DT, F_C, N_DEFAULT, OBS_POSITION_SCALE
 from jaxsat.loop import ClosedLoop, Controller, LoopState, policy_input
 from jaxsat.plants.base import Plant
-from jaxsat.plants.cw import CWPlant
+from jaxsat.plants.registry import make_plant
 from jaxsat.validation import check_positive, check_vector
 
 __all__ = ["WaypointParams", "WaypointEnv", "EnvState"]
@@ -120,8 +120,9 @@ class WaypointEnv(Env):
 
     def __init__(self, params: WaypointParams | None = None, plant: Plant | None = None):
         self.params = params = params if params is not None else WaypointParams()
-        if plant is None:
-            plant = CWPlant(n=params.n, dt=params.dt, mass=params.mass, dtype=params.dtype)
+        if plant is None:  # the registry's "cw" preset at the env's constants
+            over = {"n": params.n, "dt": params.dt, "mass": params.mass, "dtype": params.dtype}
+            plant = make_plant("cw", overrides=over)
         for f in ("dt", "mass"):
             if not math.isclose(getattr(plant, f), getattr(params, f), rel_tol=1e-12):
                 raise ValueError(
