@@ -129,63 +129,67 @@ def _filter(live: dict):
         raise _wrap(list(kw), e, live) from None
 
 
+_PLANT_TARGETS = ("timing", "orbit", "cps")
+
+
+class _Objects:
+    """The validated objects of a design's points, each built once per distinct value set."""
+
+    def __init__(self, design: SweepDesign):
+        self.design = design
+        self.cache: dict[tuple, Any] = {}
+
+    def _get(self, key, make):
+        if key not in self.cache:
+            self.cache[key] = make()
+        return self.cache[key]
+
+    def _pick(self, live, targets):
+        names = self.design.factor_names
+        return tuple((k, live[k]) for k in names if k in live and FACTORS[k].target in targets)
+
+    def point(self, vals: dict):
+        """-> (group label, scenario, (plant, rta filter or None, task)) of one design point."""
+        exp = vals.get("experiment")
+        base = self._get(("base", exp), lambda: self.design.base_scenario(exp))
+        kind = vals.get("plant", base.plant)
+        rta_on = vals.get("rta", base.rta)
+        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], kind, rta_on)}
+        skey = ("scen", exp, kind, rta_on) + self._pick(live, ("geometry", "scenario"))
+
+        def scen_make():
+            try:
+                s = base.replace(plant=kind, rta=rta_on)
+            except ValueError as e:
+                raise _wrap(["plant", "rta"], e, live) from None
+            return _geometry(s, live, self.design.factor_names)
+
+        scen = self._get(skey, scen_make)
+        pkey = ("plant", exp, kind) + self._pick(live, _PLANT_TARGETS)
+        plant_vals = dict(self._pick(live, _PLANT_TARGETS))
+        plant = self._get(pkey, lambda: _plant(scen, plant_vals))
+        filt = None
+        if rta_on:
+            rkey = ("rta",) + self._pick(live, ("rta",))
+            filt = self._get(rkey, lambda: _filter(live))
+        task = self._get(("task",) + skey[1:], lambda: scenario_task(scen))
+        return (exp, kind, rta_on), scen, (plant, filt, task)
+
+
 def plan(design: SweepDesign) -> list[Group]:
     """Validate every design point and group the runs into programs (in run-id order)."""
     pts = expand(design)
     names = design.factor_names
     R = design.replicates
-    cache: dict[tuple, Any] = {}  # (what, values) -> validated object
-
-    def cached(what, key, make):
-        k = (what, key)
-        if k not in cache:
-            cache[k] = make()
-        return cache[k]
-
-    groups: dict[tuple, dict] = {}
+    objects = _Objects(design)
+    groups: dict[Any, dict] = {}
     for p in range(design.n_points):
-        vals = {k: pts[k][p] for k in names}
-        exp = vals.get("experiment")
-        base = cached("base", exp, lambda e=exp: design.base_scenario(e))
-        plant_kind = vals.get("plant", base.plant)
-        rta_on = vals.get("rta", base.rta)
-        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], plant_kind, rta_on)}
-
-        def scen_make(base=base, live=live, plant_kind=plant_kind, rta_on=rta_on):
-            try:
-                s = base.replace(plant=plant_kind, rta=rta_on)
-            except ValueError as e:
-                raise _wrap(["plant", "rta"], e, live) from None
-            return _geometry(s, live, names)
-
-        geo_key = tuple(
-            (k, live[k])
-            for k in names
-            if k in live and FACTORS[k].target in ("geometry", "scenario")
-        )
-        skey = (exp, plant_kind, rta_on) + geo_key
-        scen = cached("scen", skey, scen_make)
-        pl_key = (exp, plant_kind) + tuple(
-            (k, live[k])
-            for k in names
-            if k in live and FACTORS[k].target in ("timing", "orbit", "cps")
-        )
-        plant = cached(
-            "plant",
-            pl_key,
-            lambda s=scen, lv=live: _plant(
-                s, {k: v for k, v in lv.items() if FACTORS[k].target in ("timing", "orbit", "cps")}
-            ),
-        )
-        rta_key = tuple((k, live[k]) for k in names if k in live and FACTORS[k].target == "rta")
-        filt = cached("rta", rta_key, lambda lv=live: _filter(lv)) if rta_on else None
-        obj = (plant, filt, cached("task", skey, lambda s=scen: scenario_task(s)))
+        label, scen, obj = objects.point({k: pts[k][p] for k in names})
         leaves, treedef = jax.tree.flatten(obj)
         g = groups.setdefault(
-            treedef,
-            {"points": [], "objs": [], "ids": {}, "scen": scen, "key": (exp, plant_kind, rta_on)},
+            treedef, {"points": [], "objs": [], "ids": {}, "scen": scen, "key": label}
         )
-        oid = id(obj[0]), id(obj[1]), id(obj[2])
+        oid = tuple(id(o) for o in obj)
         if oid not in g["ids"]:
             g["ids"][oid] = len(g["objs"])
             g["objs"].append((leaves, scen))
