@@ -20,12 +20,11 @@ import numpy as np
 from jaxsat.envs import WaypointEnv, WaypointParams
 from jaxsat.paper import TRAINING_BASELINE
 from jaxsat.rollout import episode_summaries, rollout_episodes
+from jaxsat.scenarios import EXP1_STRAIGHT_M, EXPERIMENTS
 
 __all__ = ["PAPER_BASELINE", "EXP1_LENGTH_M", "run_baseline", "format_baseline", "exp1_legs"]
 
-EXP1_LENGTH_M = 2300.0  # straight-line length of the Exp-1 waypoint tour, m
-EXP1_WAYPOINTS = ((300.0, 0.0, 0.0), (-300.0, 0.0, 0.0), (300.0, 0.0, 0.0), (-300.0, 0.0, 0.0))
-EXP1_START = (-200.0, 0.0, 0.0)
+EXP1_LENGTH_M = EXP1_STRAIGHT_M  # straight-line length of the Exp-1 waypoint tour, 2300 m
 
 # Paper, training baseline over 50 random trials, and its Exp-1 "Training Baseline" column.
 PAPER_BASELINE = TRAINING_BASELINE
@@ -178,16 +177,12 @@ def exp1_legs(policy, params: WaypointParams | None = None):
     from jaxsat.experiment import run_scenario
     from jaxsat.loop import Controller
     from jaxsat.plants.cw import CWPlant
-    from jaxsat.scenarios import AgentSpec, Scenario
 
     params = params if params is not None else WaypointParams()
-    sc = Scenario(
-        name="exp1-legs",
-        agents=(AgentSpec(EXP1_START, EXP1_WAYPOINTS),),
-        plant="cw",
-        acceptance_radius=params.success_radius,
-        waypoint_timeout=params.max_time,
+    sc = EXPERIMENTS["exp1"].replace(
+        plant="cw", acceptance_radius=params.success_radius, waypoint_timeout=params.max_time
     )
+    n_legs = len(sc.agents[0].waypoints)
     dtype = "float64" if jax.config.jax_enable_x64 else "float32"
     plant = CWPlant(n=params.n, dt=params.dt, mass=params.mass, dtype=dtype)
     ctrl = Controller(f_c=params.f_c, obs_position_scale=params.obs_position_scale)
@@ -198,7 +193,7 @@ def exp1_legs(policy, params: WaypointParams | None = None):
     speed = np.linalg.norm(tr["true"][:, 0, 3:], axis=-1)
     dt_tick = np.diff(np.concatenate([[0.0], tr["t"]]))
     legs = []
-    for i in range(len(EXP1_WAYPOINTS)):
+    for i in range(n_legs):
         on = alive & (idx == i)
         legs.append(
             {

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.constants import R_C
 from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.validation import check_positive, check_vector, read_mapping_file
@@ -61,7 +62,7 @@ class Scenario:
     acceptance_radius: float = 15.0  # m
     waypoint_timeout: float = 500.0  # s per waypoint task
     position_bound: float = 1500.0  # m: every start and waypoint within this box
-    keep_out_radius: float = 50.0  # m: starts must be this far from each other and the chief
+    keep_out_radius: float = R_C  # m: starts must be this far from each other and the chief
 
     def __post_init__(self):
         o = f"Scenario {self.name!r}"

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 
+from jaxsat.constants import DT
 from jaxsat.params import replace
 from jaxsat.plants.base import Plant
 from jaxsat.plants.cps import CPSPlant
@@ -25,7 +26,7 @@ __all__ = ["SIM_TIMING", "PRESETS", "PLANT_NAMES", "make_plant", "describe"]
 #: LINCS SIM control timing of the "sim" and "cps" presets: the plant integrates at 0.1 s, the
 #: policy is queried every 1 s +- 0.1 s (uniform) and its action takes effect 0.1 s after the
 #: observation. The paper gives no numbers; these are assumptions (docs/sim_plant.md).
-SIM_TIMING = Timing(substep=0.1, period=1.0, jitter=0.1, latency=0.1)
+SIM_TIMING = Timing(substep=0.1, period=DT, jitter=0.1, latency=0.1)
 
 #: name -> (one-line description, factory(emulated) -> Plant)
 PRESETS: dict[str, tuple[str, Callable[[tuple[bool, ...] | None], Plant]]] = {

@@ -20,6 +20,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from jaxsat.constants import DT
 from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
 
@@ -43,7 +44,7 @@ class Timing:
     """
 
     substep: float = 0.1
-    period: float = 1.0
+    period: float = DT
     jitter: float = 0.0
     latency: float = 0.0
 
