@@ -77,6 +77,9 @@ def test_float64_parts_refuse_to_run_in_float32():
             J2Plant().init(rel, None)
         with pytest.raises(RuntimeError, match="jax_enable_x64"):
             RTAFilter()(rel, np.zeros((1, 3)), np.zeros((1, 3)), 1e-3)
+        with pytest.raises(RuntimeError, match="jax_enable_x64"):
+            CWPlant(dtype="float64").init(rel)
+        assert CWPlant(dtype="float32").init(rel).rel.dtype == jnp.float32  # asked for
     # with x64 on (as the entry points and conftest set it) both compute in float64
     assert J2Plant().init(rel, None).d_eci.dtype == jnp.float64
 

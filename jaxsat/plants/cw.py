@@ -8,7 +8,7 @@ import numpy as np
 
 from jaxsat.constants import DEPUTY_MASS, DT, N_DEFAULT
 from jaxsat.dynamics.cw import cw_discretize
-from jaxsat.params import config
+from jaxsat.params import config, require_x64
 from jaxsat.plants.base import Plant, PlantState
 from jaxsat.validation import check_positive
 
@@ -50,6 +50,8 @@ class CWPlant(Plant):
         )
 
     def init(self, rel0, key=None):
+        if self.dtype == "float64":
+            require_x64("CWPlant(dtype='float64')")
         rel0 = jnp.asarray(rel0, self.dtype)
         return PlantState(rel=rel0, t=jnp.zeros((), self.dtype))
 
