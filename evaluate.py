@@ -227,6 +227,26 @@ def cmd_sweep(args) -> int:
     return sweep_main(args)
 
 
+def add_ray_options(p) -> None:
+    """--ray [ADDRESS] and --ray-workers N (chunks as Ray tasks; docs/sweeps.md)."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="compute chunks as Ray tasks: no ADDRESS starts a local Ray runtime on this "
+        "machine's cores; 'auto' or HOST:PORT joins a running cluster (needs the ray extra)",
+    )
+    p.add_argument(
+        "--ray-workers",
+        type=_positive_int("--ray-workers"),
+        default=None,
+        metavar="N",
+        help="Ray worker processes (default: the cluster's CPUs)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="evaluate.py",
@@ -274,8 +294,14 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument(
         "--out", default=None, help="results table (default results/sweep_<name>.parquet)"
     )
-    w.add_argument("--policy", default=None)
-    w.add_argument("--chunk", type=_positive_int("--chunk"), default=None)
+    w.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
+    w.add_argument(
+        "--chunk",
+        type=_positive_int("--chunk"),
+        default=None,
+        help="target runs per chunk, the unit of progress and of writing (default 2048)",
+    )
+    add_ray_options(w)
     w.set_defaults(fn=cmd_sweep)
     return ap
 

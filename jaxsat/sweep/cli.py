@@ -22,6 +22,22 @@ def _default_out(design: SweepDesign) -> Path:
     return Path("results") / f"sweep_{safe}.parquet"
 
 
+def make_executor(args):
+    """The executor the CLI flags ask for: None (this process) or a started RayExecutor."""
+    address = getattr(args, "ray", None)
+    if address is None:
+        return None
+    from jaxsat.sweep.ray_exec import RayExecutor
+
+    ex = RayExecutor(None if address == "local" else address, workers=args.ray_workers)
+    ex.start()
+    print(
+        f"ray: {len(ex.workers)} worker(s) ({'local runtime' if ex._started else address})",
+        file=sys.stderr,
+    )
+    return ex
+
+
 def main(args) -> int:
     """``evaluate.py sweep``: args.config, args.out, args.policy, args.chunk."""
     import jaxsat
@@ -36,6 +52,7 @@ def main(args) -> int:
         file=sys.stderr,
     )
     policy = jaxsat.load_policy(args.policy)
+    executor = make_executor(args)
     t0 = time.perf_counter()
     try:
         table = run_sweep(
@@ -45,6 +62,7 @@ def main(args) -> int:
             chunk=args.chunk,
             policy_id=_policy_fingerprint(args.policy),
             max_chunks=getattr(args, "max_chunks", None),
+            executor=executor,
         )
     except KeyboardInterrupt:
         if sys.stderr.isatty():
@@ -55,6 +73,9 @@ def main(args) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        if executor is not None:
+            executor.shutdown()
     el = time.perf_counter() - t0
     if table is None or table.num_rows < design.n_runs:
         n = 0 if table is None else table.num_rows

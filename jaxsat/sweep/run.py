@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -28,6 +30,72 @@ def _rows(design, pts, run_ids, metrics) -> dict[str, np.ndarray]:
     return cols
 
 
+@dataclasses.dataclass
+class Job:
+    """One chunk to compute: its program's shared part, its runs and their per-run inputs.
+
+    group: index of the group (program); seq: the chunk's sequence number (its part name);
+    ids: the chunk's run ids; missing: which of them still need writing; shared: (ChunkSpec,
+    controller, constant leaves), the same object for every chunk of a group; keys (NB, B, 2)
+    and batched (list of (NB, B, ...)): the chunk's run keys and varying leaves (numpy)."""
+
+    group: int
+    seq: int
+    ids: np.ndarray
+    missing: np.ndarray
+    shared: tuple
+    keys: np.ndarray
+    batched: list
+
+
+class LocalExecutor:
+    """Computes the jobs in order in this process, the blocks split over `mesh`'s devices."""
+
+    def __init__(self, mesh):
+        self.mesh = mesh
+
+    @property
+    def devices(self) -> int:
+        return self.mesh.size
+
+    def map(self, jobs):
+        from jaxsat.sharding import shard_batch, to_host
+
+        put = (lambda a: shard_batch(a, self.mesh)) if self.mesh.size > 1 else jnp.asarray
+        for job in jobs:
+            spec, controller, const = job.shared
+            res = _chunk_program(
+                spec, controller, const, put(job.keys), [put(a) for a in job.batched]
+            )
+            yield job, to_host(res)
+
+
+def _jobs(design, groups, policy, config, chunk_runs, done, devices, mesh):
+    """The chunks still to compute, in run-id order (a generator: nothing is built ahead)."""
+    seq = 0
+    for gi, g in enumerate(groups):
+        n = len(g.run_ids)
+        b, per_chunk, n_chunks = _layout(n, design.block, chunk_runs, devices)
+        span = b * per_chunk
+        spec = ChunkSpec(g.treedef, g.batched_mask, policy, g.num_steps, mesh)
+        shared = (spec, config, list(g.const))
+        for ci in range(n_chunks):
+            sl = slice(ci * span, min((ci + 1) * span, n))
+            ids = g.run_ids[sl]
+            missing = np.array([i not in done for i in ids])
+            if missing.any():
+                m = len(ids)
+                idx = np.minimum(np.arange(span), m - 1)  # pad by repeating the last run
+                pos = np.arange(sl.start, sl.stop)[idx]
+
+                def blk(a, shape=(per_chunk, b)):
+                    return a.reshape(shape + a.shape[1:])
+
+                keys = blk(run_keys(design.seed, ids[idx]))
+                yield Job(gi, seq, ids, missing, shared, keys, [blk(a) for a in g.leaves(pos)])
+            seq += 1
+
+
 def run_sweep(
     design: SweepDesign,
     policy: Callable,
@@ -40,6 +108,7 @@ def run_sweep(
     max_chunks: int | None = None,
     config: RunConfig | None = None,
     log: Callable[[str], None] | None = None,
+    executor=None,
 ):
     """Run (or resume) a sweep; returns the results table (pyarrow.Table sorted by run_id).
 
@@ -50,14 +119,17 @@ def run_sweep(
     max_chunks: stop after computing this many chunks (re-run to continue).
     config: controller constants (default: the policy's; a policy trained with another f_c,
     observation scale, mass or period than a run's plant is refused before any compute).
+    executor: where chunks are computed: None (this process, ``LocalExecutor``) or a
+    ``jaxsat.sweep.ray_exec.RayExecutor`` (chunks as Ray tasks); this process stays the
+    single writer of the table either way, so resume and exactly-once rows are the same.
     """
     import pyarrow as pa
 
-    from jaxsat.sharding import batch_mesh, shard_batch, to_host
+    from jaxsat.sharding import batch_mesh
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
-    mesh = batch_mesh() if mesh is None else mesh
-    ndev = mesh.size
+    if executor is None:
+        executor = LocalExecutor(batch_mesh() if mesh is None else mesh)
     groups = plan(design)
     for g in groups:  # every distinct plant of the design, before any compute
         for v in np.unique(g.variant, return_index=True)[1]:
@@ -90,51 +162,28 @@ def run_sweep(
             raise ValueError(f"sweep output {out}: holds run ids outside the design ({len(stray)})")
         if done:
             log(f"resuming {out}: {len(done):,} of {design.n_runs:,} runs already written")
-    chunk_runs = manifest["chunk"]
     bar = Progress(design.n_runs, len(done), design.name, enabled=progress)
+    ndev = executor.devices
+    mesh_arg = executor.mesh if isinstance(executor, LocalExecutor) and ndev > 1 else None
+    jobs = _jobs(design, groups, policy, config, manifest["chunk"], done, ndev, mesh_arg)
+    if max_chunks is not None:
+        jobs = itertools.islice(jobs, max_chunks)
     mem_parts: list = []
-    seq = computed = 0
-    for gi, g in enumerate(groups):
-        n = len(g.run_ids)
-        b, per_chunk, n_chunks = _layout(n, design.block, chunk_runs, ndev)
-        span = b * per_chunk
-        for ci in range(n_chunks):
-            sl = slice(ci * span, min((ci + 1) * span, n))
-            ids = g.run_ids[sl]
-            missing = np.array([i not in done for i in ids])
-            if not missing.any():
-                seq += 1
-                continue
-            if max_chunks is not None and computed >= max_chunks:
-                log(f"stopped after {computed} chunk(s) (max_chunks); re-run to continue")
-                return store.read() if store is not None else _mem_table(mem_parts)
-            m = len(ids)
-            idx = np.minimum(np.arange(span), m - 1)  # pad by repeating the last run
-            pos = np.arange(sl.start, sl.stop)[idx]
-            keys = run_keys(design.seed, ids[idx])
-            blk = lambda a, shape=(per_chunk, b): a.reshape(shape + a.shape[1:])  # noqa: E731
-            put = (lambda a: shard_batch(a, mesh)) if ndev > 1 else jnp.asarray
-            spec = ChunkSpec(
-                g.treedef, g.batched_mask, policy, g.num_steps, mesh if ndev > 1 else None
-            )
-            res = _chunk_program(
-                spec,
-                config,
-                list(g.const),
-                put(blk(keys)),
-                [put(blk(a)) for a in g.leaves(pos)],
-            )
-            res = {k: v.reshape(-1)[:m][missing] for k, v in to_host(res).items()}
-            cols = _rows(design, pts, ids[missing], res)
-            table = pa.table({c: cols[c] for c in columns})
-            if store is not None:
-                store.write(table, seq)
-            else:
-                mem_parts.append(table)
-            done.update(int(i) for i in ids[missing])
-            seq += 1
-            computed += 1
-            bar.update(int(missing.sum()), f"(program {gi + 1}/{len(groups)})")
+    computed = 0
+    for job, res in executor.map(jobs):
+        m = len(job.ids)
+        res = {k: np.asarray(v).reshape(-1)[:m][job.missing] for k, v in res.items()}
+        cols = _rows(design, pts, job.ids[job.missing], res)
+        table = pa.table({c: cols[c] for c in columns})
+        if store is not None:
+            store.write(table, job.seq)
+        else:
+            mem_parts.append(table)
+        done.update(int(i) for i in job.ids[job.missing])
+        computed += 1
+        bar.update(int(job.missing.sum()), f"(program {job.group + 1}/{len(groups)})")
+    if max_chunks is not None and len(done) < design.n_runs:
+        log(f"stopped after {computed} chunk(s) (max_chunks); re-run to continue")
     return store.read() if store is not None else _mem_table(mem_parts)
 
 

@@ -1,0 +1,194 @@
+"""Sweep chunks as Ray tasks: a pool of worker actors, each compiling its programs once.
+
+    executor = RayExecutor()                 # a local Ray runtime on this machine's cores
+    executor = RayExecutor("auto")           # join the running cluster (``ray start --head``)
+    executor = RayExecutor("10.0.0.5:6379")  # or a given head node
+    table = run_sweep(design, policy, out, executor=executor)
+
+The driver (``run_sweep``) stays the single writer of the resumable table; the workers only
+compute. Each chunk's program (its ``ChunkSpec``, controller and constant leaves) goes into the
+object store once per group; a worker deserializes it on its first chunk of that group and
+keeps it, so ``jax.jit`` compiles it once per worker. Workers are restartable actors: when a
+worker process dies, Ray restarts it and retries its chunks (``max_task_retries``), so every
+run id is written exactly once. Needs the ``ray`` extra: ``pip install -e ".[ray]"``; every
+node needs the same jaxsat and its dependencies installed (docs/sweeps.md).
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+import warnings
+
+import numpy as np
+
+__all__ = ["RayExecutor", "ray_available"]
+
+
+def ray_available() -> bool:
+    """Whether the ``ray`` package can be imported."""
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError(
+            "--ray needs the ray package: pip install -e '.[ray]' (or pip install ray)"
+        ) from None
+    return ray
+
+
+def _worker_class(ray):
+    @ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=-1)
+    class SweepWorker:
+        """Computes chunks; keeps each group's program (and so its compiled code)."""
+
+        def __init__(self):
+            import jax
+
+            from jaxsat._compat import quiet_brax_import
+
+            jax.config.update("jax_enable_x64", True)  # the J2 plant and the RTA QP
+            quiet_brax_import()
+            self.shared = {}
+
+        def pid(self) -> int:
+            return os.getpid()
+
+        def run(self, key: str, shared_box: list, keys, batched) -> dict:
+            import jax.numpy as jnp
+
+            from jaxsat.sweep.program import _chunk_program
+
+            if key not in self.shared:
+                self.shared[key] = ray.get(shared_box[0])
+            spec, controller, const = self.shared[key]
+            res = _chunk_program(
+                spec, controller, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
+            )
+            return {k: np.asarray(v) for k, v in res.items()}
+
+    return SweepWorker
+
+
+class RayExecutor:
+    """Computes sweep jobs on Ray worker actors (see the module docstring).
+
+    address: None starts a local Ray runtime on this machine (``num_cpus`` cores, default all);
+    "auto" or "HOST:PORT" joins a running cluster. workers: actors to start (default: the
+    cluster's CPUs). in_flight: chunks queued per worker (keeps workers busy between results).
+    """
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        workers: int | None = None,
+        num_cpus: int | None = None,
+        in_flight: int = 2,
+    ):
+        if workers is not None and (
+            isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+        ):
+            raise ValueError(f"RayExecutor.workers must be an integer >= 1, got {workers!r}")
+        if not isinstance(in_flight, int) or in_flight < 1:
+            raise ValueError(f"RayExecutor.in_flight must be an integer >= 1, got {in_flight!r}")
+        self.address, self.n_workers, self.num_cpus = address, workers, num_cpus
+        self.in_flight = in_flight
+        self.ray = None
+        self.workers = []
+        self._started = False
+        self._session = uuid.uuid4().hex[:8]
+
+    # lifecycle -------------------------------------------------------------------------------
+    def start(self):
+        if self.ray is not None:
+            return self
+        ray = _import_ray()
+        if not ray.is_initialized():
+            kw = dict(include_dashboard=False, log_to_driver=False, logging_level="warning")
+            with warnings.catch_warnings():
+                # JAX warns on any fork; Ray's fork is subprocess's fork+exec, which is safe
+                warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+                if self.address is None:
+                    ray.init(num_cpus=self.num_cpus or os.cpu_count(), **kw)
+                else:
+                    ray.init(address=self.address, **kw)
+            self._started = True
+        self.ray = ray
+        n = self.n_workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        cls = _worker_class(ray)
+        self.workers = [cls.remote() for _ in range(n)]
+        return self
+
+    def shutdown(self):
+        if self.ray is None:
+            return
+        for w in self.workers:
+            self.ray.kill(w)
+        self.workers = []
+        if self._started:
+            self.ray.shutdown()
+        self.ray = None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.shutdown()
+
+    @property
+    def address_in_use(self) -> str:
+        """The GCS address of the cluster in use (for other drivers: ``--ray ADDRESS``)."""
+        self.start()
+        return self.ray.get_runtime_context().gcs_address
+
+    def worker_pids(self) -> list[int]:
+        """The worker processes' pids (for fault-injection tests)."""
+        self.start()
+        return self.ray.get([w.pid.remote() for w in self.workers])
+
+    # the executor interface of run_sweep ----------------------------------------------------
+    @property
+    def devices(self) -> int:
+        return 1  # each worker computes a chunk on one device
+
+    def map(self, jobs):
+        """Submit jobs round-robin (at most in_flight per worker queued), yield (job, result)
+        as chunks complete (not in order: the driver writes each chunk under its own seq)."""
+        self.start()
+        ray = self.ray
+        refs = {}  # group index -> (key, [ObjectRef]) of its shared program
+        pending = {}  # ObjectRef -> job
+        it = iter(jobs)
+        limit = self.in_flight * len(self.workers)
+        turn = 0
+
+        def submit(job):
+            nonlocal turn
+            if job.group not in refs:
+                key = f"{self._session}:{job.group}"
+                refs[job.group] = (key, [ray.put(job.shared)])
+            key, box = refs[job.group]
+            w = self.workers[turn % len(self.workers)]
+            turn += 1
+            pending[w.run.remote(key, box, job.keys, job.batched)] = job
+
+        for job in it:
+            submit(job)
+            if len(pending) >= limit:
+                break
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            job = pending.pop(ready[0])
+            res = ray.get(ready[0])
+            nxt = next(it, None)
+            if nxt is not None:
+                submit(nxt)
+            yield job, res
