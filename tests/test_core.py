@@ -10,57 +10,50 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsat.envs import WaypointEnv
+from jaxsat.dynamics.quadrotor import SafetyParams
 from jaxsat.loop import ClosedLoop, Controller, tree_where
 from jaxsat.plants import CPSPlant, CWPlant, J2Plant, Timing
 from jaxsat.plants.registry import PLANT_NAMES, SIM_TIMING, make_plant
 from jaxsat.rta import RTAFilter, RTAParams
 
-JITTER = Timing(substep=0.1, period=1.0, jitter=0.3, latency=0.0)
+JITTER = Timing(substep=0.5, period=1.0, jitter=0.3, latency=0.0)
+# a lighter lab (no lab safety filter, 20 Hz) keeps the compile of the CPS step small
+PLANTS = {
+    "j2-jitter": J2Plant(timing=JITTER),
+    "cps": CPSPlant(
+        inner=J2Plant(timing=JITTER), lab_rate=20.0, safety=SafetyParams(enabled=False)
+    ),
+}
 
 
-def _ticks(env, n=6):
-    reset, step = jax.jit(env.reset), jax.jit(env.step)
-    s = reset(jax.random.PRNGKey(3))
-    t_env, t_plant = [], []
-    for _ in range(n):
-        s = step(s, jnp.array([0.3, -0.2, 0.1], jnp.float32))
-        t_env.append(float(s.pipeline_state.t))
-        t_plant.append(float(env.plant.elapsed(s.pipeline_state.plant)))
-    return np.asarray(t_env), np.asarray(t_plant)
-
-
-@pytest.mark.parametrize(
-    "plant",
-    [J2Plant(timing=JITTER), CPSPlant(inner=J2Plant(timing=JITTER))],
-    ids=["j2-jitter", "cps"],
-)
-def test_env_time_is_the_plant_clock_and_ticks_vary(plant):
-    t_env, t_plant = _ticks(WaypointEnv(plant=plant))
-    np.testing.assert_allclose(t_env, t_plant, rtol=1e-6)  # float32 env clock
-    d = np.diff(np.concatenate([[0.0], t_plant]))
-    assert np.all((d > 0.7 - 1e-6) & (d < 1.3 + 1e-6))
-    assert np.unique(np.round(d, 6)).size == d.size  # a fresh key every tick
-
-
-@pytest.mark.parametrize("plant", [J2Plant(timing=JITTER), CPSPlant(inner=J2Plant(timing=JITTER))])
-def test_gym_adapters_follow_the_plant_clock(plant):
+@pytest.mark.parametrize("name", list(PLANTS))
+def test_env_and_gym_adapters_follow_the_plant_clock(name):
+    """WaypointEnv (through the gymnasium adapter's jitted reset/step) and the vector adapter
+    over a plant with timing jitter: every tick its own duration, env time = plant clock."""
     from jaxsat.gym import WaypointGymEnv, WaypointVectorEnv
 
+    plant = PLANTS[name]
     env = WaypointGymEnv(plant=plant)
     env.reset(seed=0)
-    times = [env.step(np.array([0.2, 0.1, 0.0], np.float32))[4]["time_s"] for _ in range(4)]
-    clock = float(env.env.plant.elapsed(env._state.pipeline_state.plant))
-    assert times[-1] == pytest.approx(clock, rel=1e-6)
-    d = np.diff([0.0] + times)
-    assert np.unique(np.round(d, 6)).size == 4
+    times, clocks, env_t = [], [], []
+    for _ in range(6):
+        info = env.step(np.array([0.3, -0.2, 0.1], np.float32))[4]
+        es = env._state.pipeline_state
+        times.append(info["time_s"])
+        env_t.append(float(es.t))
+        clocks.append(float(plant.elapsed(es.plant)))
+    np.testing.assert_allclose(times, clocks, rtol=1e-6)  # float32 env clock
+    np.testing.assert_allclose(env_t, clocks, rtol=1e-6)
+    d = np.diff(np.concatenate([[0.0], clocks]))
+    assert np.all((d > 0.7 - 1e-6) & (d < 1.3 + 1e-6))
+    assert np.unique(np.round(d, 6)).size == d.size  # a fresh key every tick
 
     venv = WaypointVectorEnv(2, plant=plant)
     venv.reset(seed=1)
     for _ in range(3):
         info = venv.step(np.zeros((2, 3), np.float32))[4]
-    clocks = np.asarray(jax.vmap(plant.elapsed)(venv._state.pipeline_state.plant))
-    np.testing.assert_allclose(info["time_s"], clocks, rtol=1e-6)
+    vclock = np.asarray(jax.vmap(plant.elapsed)(venv._state.pipeline_state.plant))
+    np.testing.assert_allclose(info["time_s"], vclock, rtol=1e-6)
     assert info["time_s"][0] != info["time_s"][1]  # each env its own keys
 
 
