@@ -38,17 +38,44 @@ def _stats(x: np.ndarray) -> tuple[float, float]:
     return float(np.mean(x)), float(np.std(x, ddof=1)) if x.size > 1 else 0.0
 
 
+def baseline_params(policy, params: WaypointParams | None = None) -> WaypointParams:
+    """The env parameters to run `policy` in: `params` (checked against the constants the
+    policy records; ValueError naming the first that differs) or the defaults at them."""
+    from jaxsat.training.policy import check_policy_constants
+
+    trained = getattr(policy, "controller", None)
+    if params is None:
+        if trained is None:
+            return WaypointParams()
+        return WaypointParams(
+            f_c=trained.f_c,
+            mass=trained.mass,
+            dt=trained.dt,
+            obs_position_scale=trained.obs_position_scale,
+        )
+    check_policy_constants(
+        policy,
+        f_c=params.f_c,
+        mass=params.mass,
+        dt=params.dt,
+        obs_position_scale=params.obs_position_scale,
+    )
+    return params
+
+
 def run_baseline(policy, trials: int = 50, seed: int = 0, params: WaypointParams | None = None):
     """Baseline figures (dict) of ``trials`` fresh random episodes under ``policy``.
 
     policy: obs (B, 6) -> action (B, 3); params: WaypointParams (default: the env defaults,
-    10 m success radius). Time, distance, delta-v and peak speed statistics are over the
-    successful episodes (all episodes succeed for a good policy); per-metre figures are
-    ratios of means over the same episodes, e.g. time_per_m = mean(time) / mean(straight).
+    10 m success radius, at the controller constants the policy was trained with: f_c, mass,
+    dt, observation scale; explicit params that differ from them are refused). Time,
+    distance, delta-v and peak speed statistics are over the successful episodes (all
+    episodes succeed for a good policy); per-metre figures are ratios of means over the same
+    episodes, e.g. time_per_m = mean(time) / mean(straight).
     """
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
         raise ValueError(f"run_baseline: trials must be an integer in [1, inf), got {trials!r}")
-    params = params if params is not None else WaypointParams()
+    params = baseline_params(policy, params)
     env = WaypointEnv(params)
     keys = jax.random.split(jax.random.PRNGKey(seed), trials)
     parts = []
@@ -178,7 +205,7 @@ def exp1_legs(policy, params: WaypointParams | None = None):
     from jaxsat.loop import Controller
     from jaxsat.plants.cw import CWPlant
 
-    params = params if params is not None else WaypointParams()
+    params = baseline_params(policy, params)
     sc = EXPERIMENTS["exp1"].replace(
         plant="cw", acceptance_radius=params.success_radius, waypoint_timeout=params.max_time
     )

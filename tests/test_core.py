@@ -61,6 +61,10 @@ def test_import_changes_no_jax_config_and_prints_nothing():
     code = "import jax, jaxsat, os; print(jax.config.jax_enable_x64)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout == "False\n"
+    # the modules that import brax print nothing either (mujoco's warp notice is swallowed)
+    code = "import jaxsat.envs, jaxsat.gym, jaxsat.baseline, jaxsat.training.checkpoints"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout == ""
 
 
 def test_float64_parts_refuse_to_run_in_float32():
@@ -152,3 +156,16 @@ def test_runner_adopts_the_policys_controller_and_refuses_other_physics():
     slow = LoadedPolicy(fn, ControllerConstants(dt=0.5))
     with pytest.raises(ValueError, match="dt"):
         run_scenario(experiment("exp1", "sim"), slow)
+
+
+def test_baseline_runs_a_policy_at_its_trained_constants():
+    from jaxsat.baseline import baseline_params
+    from jaxsat.envs import WaypointParams
+    from jaxsat.training.policy import ControllerConstants, LoadedPolicy
+
+    pol = LoadedPolicy(lambda o: o[..., :3], ControllerConstants(f_c=2.0, mass=3.0))
+    p = baseline_params(pol)
+    assert (p.f_c, p.mass, p.dt, p.obs_position_scale) == (2.0, 3.0, 1.0, 1000.0)
+    with pytest.raises(ValueError, match="f_c"):
+        baseline_params(pol, WaypointParams())
+    assert baseline_params(lambda o: o) == WaypointParams()  # a bare callable: the defaults

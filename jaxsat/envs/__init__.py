@@ -1,7 +1,11 @@
 """Environments: the paper's low-level waypoint task as a brax Env, plus training wrappers."""
 
-from jaxsat.envs.waypoint import EnvState, WaypointEnv, WaypointParams
-from jaxsat.envs.wrappers import FreshAutoResetWrapper, wrap_for_training
+from jaxsat._compat import quiet_brax_import
+
+quiet_brax_import()  # brax's import would print mujoco's "Failed to import warp" to stdout
+
+from jaxsat.envs.waypoint import EnvState, WaypointEnv, WaypointParams  # noqa: E402
+from jaxsat.envs.wrappers import FreshAutoResetWrapper, wrap_for_training  # noqa: E402
 
 __all__ = [
     "EnvState",

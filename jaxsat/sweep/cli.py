@@ -26,6 +26,8 @@ def make_executor(args):
     """The executor the CLI flags ask for: None (this process) or a started RayExecutor."""
     address = getattr(args, "ray", None)
     if address is None:
+        if getattr(args, "ray_workers", None) is not None:
+            raise ValueError("--ray-workers needs --ray (a local runtime or a cluster address)")
         return None
     from jaxsat.sweep.ray_exec import RayExecutor
 
@@ -45,14 +47,14 @@ def main(args) -> int:
     design = load_design(args.config)
     out = Path(args.out) if args.out else _default_out(design)
     groups = plan(design)
+    policy = jaxsat.load_policy(args.policy)
+    executor = make_executor(args)
     print(
         f"sweep {design.name}: {design.n_points:,} design points x {design.replicates} "
         f"replicate(s) = {design.n_runs:,} runs in {len(groups)} program(s) on "
         f"{jax.device_count()} device(s) -> {out}",
         file=sys.stderr,
     )
-    policy = jaxsat.load_policy(args.policy)
-    executor = make_executor(args)
     t0 = time.perf_counter()
     try:
         table = run_sweep(

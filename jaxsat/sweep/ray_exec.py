@@ -44,6 +44,24 @@ def _import_ray():
     return ray
 
 
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Refuse (ValueError) a HOST:PORT that does not accept a TCP connection within timeout
+    (Ray itself would retry for minutes)."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--ray {address!r}: expected 'auto' or HOST:PORT (port 1-65535)")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as e:
+        raise ValueError(
+            f"--ray {address}: no Ray cluster answers there ({e.strerror or e}); start one "
+            "with 'ray start --head' or give its address"
+        ) from None
+
+
 def _worker_class(ray):
     @ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=-1)
     class SweepWorker:
@@ -111,6 +129,8 @@ class RayExecutor:
         if self.ray is not None:
             return self
         ray = _import_ray()
+        if self.address not in (None, "auto"):
+            _check_reachable(self.address)
         if not ray.is_initialized():
             kw = dict(include_dashboard=False, log_to_driver=False, logging_level="warning")
             with warnings.catch_warnings():
@@ -119,10 +139,21 @@ class RayExecutor:
                 if self.address is None:
                     ray.init(num_cpus=self.num_cpus or os.cpu_count(), **kw)
                 else:
-                    ray.init(address=self.address, **kw)
+                    try:
+                        ray.init(address=self.address, **kw)
+                    except ConnectionError as e:
+                        msg = " ".join(str(e).split())[:200]
+                        raise ValueError(f"--ray {self.address}: no Ray cluster: {msg}") from None
             self._started = True
         self.ray = ray
-        n = self.n_workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        cpus = max(1, int(ray.available_resources().get("CPU", 0)))
+        if self.n_workers is not None and self.n_workers > cpus:
+            self.shutdown_runtime()
+            raise ValueError(
+                f"--ray-workers {self.n_workers} is more than the cluster's {cpus} free CPU(s) "
+                "(each worker takes one); ask for at most that many"
+            )
+        n = self.n_workers or cpus
         cls = _worker_class(ray)
         self.workers = [cls.remote() for _ in range(n)]
         return self
@@ -133,8 +164,14 @@ class RayExecutor:
         for w in self.workers:
             self.ray.kill(w)
         self.workers = []
+        self.shutdown_runtime()
+
+    def shutdown_runtime(self):
+        """Stop the Ray runtime if this executor started it (a joined cluster stays up)."""
+        ray = self.ray or _import_ray()
         if self._started:
-            self.ray.shutdown()
+            ray.shutdown()
+            self._started = False
         self.ray = None
 
     def __enter__(self):
@@ -165,28 +202,27 @@ class RayExecutor:
         self.start()
         ray = self.ray
         refs = {}  # group index -> (key, [ObjectRef]) of its shared program
-        pending = {}  # ObjectRef -> job
+        pending = {}  # ObjectRef -> (job, worker index)
+        load = [0] * len(self.workers)  # chunks queued per worker
         it = iter(jobs)
-        limit = self.in_flight * len(self.workers)
-        turn = 0
 
         def submit(job):
-            nonlocal turn
             if job.group not in refs:
                 key = f"{self._session}:{job.group}"
                 refs[job.group] = (key, [ray.put(job.shared)])
             key, box = refs[job.group]
-            w = self.workers[turn % len(self.workers)]
-            turn += 1
-            pending[w.run.remote(key, box, job.keys, job.batched)] = job
+            i = min(range(len(load)), key=load.__getitem__)  # the least busy worker
+            load[i] += 1
+            pending[self.workers[i].run.remote(key, box, job.keys, job.batched)] = (job, i)
 
         for job in it:
             submit(job)
-            if len(pending) >= limit:
+            if len(pending) >= self.in_flight * len(self.workers):
                 break
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
-            job = pending.pop(ready[0])
+            job, i = pending.pop(ready[0])
+            load[i] -= 1
             res = ray.get(ready[0])
             nxt = next(it, None)
             if nxt is not None:

@@ -70,7 +70,7 @@ class LocalExecutor:
             yield job, to_host(res)
 
 
-def _jobs(design, groups, policy, config, chunk_runs, done, devices, mesh):
+def _jobs(design, groups, policy, config, *, chunk_runs, done, devices, mesh):
     """The chunks still to compute, in run-id order (a generator: nothing is built ahead)."""
     seq = 0
     for gi, g in enumerate(groups):
@@ -165,7 +165,16 @@ def run_sweep(
     bar = Progress(design.n_runs, len(done), design.name, enabled=progress)
     ndev = executor.devices
     mesh_arg = executor.mesh if isinstance(executor, LocalExecutor) and ndev > 1 else None
-    jobs = _jobs(design, groups, policy, config, manifest["chunk"], done, ndev, mesh_arg)
+    jobs = _jobs(
+        design,
+        groups,
+        policy,
+        config,
+        chunk_runs=manifest["chunk"],
+        done=done,
+        devices=ndev,
+        mesh=mesh_arg,
+    )
     if max_chunks is not None:
         jobs = itertools.islice(jobs, max_chunks)
     mem_parts: list = []
