@@ -108,10 +108,21 @@ def tree_where(mask: jax.Array, new, old):
     return jax.tree.map(sel, new, old)
 
 
+#: The longest loop a runner compiles (policy steps): ~116 days of 1 s ticks.
+MAX_STEPS = 10_000_000
+
+
 def horizon_steps(horizon_s: float, dt: float) -> int:
     """Static loop length for a horizon of horizon_s s at a nominal period dt s: ticks may be
-    shorter than dt (timing jitter), so 25% headroom plus 10."""
-    return int(math.ceil(horizon_s / dt * 1.25)) + 10
+    shorter than dt (timing jitter), so 25% headroom plus 10. ValueError above MAX_STEPS."""
+    steps = horizon_s / dt * 1.25
+    if not math.isfinite(steps) or steps + 10 > MAX_STEPS:
+        raise ValueError(
+            f"a horizon of {horizon_s:g} s (every waypoint task timing out) is {steps:.3g} "
+            f"policy steps of {dt:g} s, more than the {MAX_STEPS:,} a run may take: lower "
+            "waypoint_timeout or the number of waypoints"
+        )
+    return int(math.ceil(steps)) + 10
 
 
 @config(static=("policy",))

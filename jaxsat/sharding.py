@@ -9,9 +9,8 @@ a ``while_loop`` over policy ticks stops on each device as soon as that device's
 The leading (batch) axis must be a multiple of the mesh size; ``pad_batch`` pads it by repeating
 the last element. On one machine the mesh holds its local devices (CPU: set
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before importing jax to split the cores
-into N devices). Across machines, call ``jax.distributed.initialize()`` first: ``jax.devices()``
-then lists every host's devices, ``shard_batch`` builds a global array from the (identical)
-host copies and ``to_host`` gathers the results on every process.
+into N devices). For more than one machine, run sweeps on Ray (``evaluate.py sweep --ray``,
+docs/sweeps.md): each worker computes whole chunks on its own devices.
 """
 
 from __future__ import annotations

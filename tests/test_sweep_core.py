@@ -28,7 +28,21 @@ def test_factor_table_is_derived_from_the_config_fields():
     for f in ("sigma_h", "sigma_v", "tau"):
         assert FACTORS[f"gust_{f}"].batched and f in data_fields(GustParams)
     assert not FACTORS["mocap_latency"].batched  # a whole number of lab samples: structure
-    assert FACTORS["jitter"].batched and FACTORS["waypoint_timeout"].batched
+    assert FACTORS["waypoint_timeout"].batched
+    # data that also sets derived static values: the substep counts, the exact CW matrices
+    assert FACTORS["jitter"].role == FACTORS["latency"].role == FACTORS["cw_n"].role == "grouped"
+    for f in ("mass", "mu", "r_e", "j2"):  # the J2 plant's own numbers, by field name
+        assert FACTORS[f"j2_{f}"].batched
+
+
+def test_plant_factors_apply_wherever_their_class_sits():
+    from jaxsat.plants import CPSPlant, J2Plant, NoisyPlant
+    from jaxsat.sweep.factors import plant_path
+
+    assert plant_path(FACTORS["jitter"], J2Plant()) == "timing.jitter"
+    assert plant_path(FACTORS["jitter"], CPSPlant(inner=J2Plant())) == "inner.timing.jitter"
+    assert plant_path(FACTORS["j2_mu"], NoisyPlant(inner=J2Plant())) == "inner.mu"
+    assert plant_path(FACTORS["gust_tau"], J2Plant()) is None  # no lab in the SIM plant
 
 
 @pytest.mark.parametrize(
@@ -40,7 +54,10 @@ def test_factor_table_is_derived_from_the_config_fields():
             {"plant": ["cps"], "gust_sigma_h": [0.02, 0.04, 0.08], "mocap_noise_std": [1e-4, 2e-4]},
             1,
         ),
-        ({"plant": ["sim"], "orbit_inc_deg": [30.0, 51.6, 97.0], "mass": [1.0, 2.0]}, 1),
+        ({"plant": ["sim"], "orbit_inc_deg": [30.0, 51.6, 97.0], "j2_j2": [0.0, 1.08e-3]}, 1),
+        ({"plant": ["cps"], "j2_mu": [3.986e14, 3.9861e14], "quad_kp_h": [5.0, 6.5]}, 1),
+        # the CW matrices are compile-time constants (bit-identical results): n groups
+        ({"plant": ["cw"], "cw_n": [1.0e-3, 1.1e-3]}, 2),
         # structure still splits: a latency of 0 has no hold substep; capture latency in samples
         ({"plant": ["sim"], "latency": [0.0, 0.1]}, 2),
         ({"plant": ["cps"], "mocap_latency": [0.01, 0.02]}, 2),

@@ -127,9 +127,10 @@ def _parse_levels(name: str, spec, design_kind: str) -> Levels:
     return Levels(values=vals)
 
 
-def _check_int(what, v, lo=1):
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise ValueError(f"sweep design: {what} must be an integer >= {lo}, got {v!r}")
+def _check_int(what, v, lo=1, hi=None):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"sweep design: {what} must be an integer {rng}, got {v!r}")
     return v
 
 
@@ -186,7 +187,7 @@ class SweepDesign:
         out = cls(
             name=name,
             scenario=scenario,
-            seed=_check_int("seed", d.get("seed", 0), lo=0),
+            seed=_check_int("seed", d.get("seed", 0), lo=0, hi=2**32 - 1),
             replicates=_check_int("replicates", d.get("replicates", 1)),
             design=kind,
             samples=samples,

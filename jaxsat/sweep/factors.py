@@ -4,37 +4,61 @@ A factor is either a scenario-level choice (experiment, plant preset, RTA on/off
 timeout) or a field of a config class under its own name: every RTAParams field (``r_c``,
 ``g0``, ``roundabout``, ...), the timing fields (``jitter``, ``latency``, ...), the chief orbit
 (``orbit_a``, ...) and the emulated lab (``gust_sigma_h``, ``mocap_noise_std``, ``quad_kp_h``,
-``safety_brake_accel``, ...). Whether a factor is data (a per-run input of one compiled
-program) or structure (it selects a program) is read from the class (``jaxsat.params``):
-``Factor.batched``. Runs that differ only in data share one program.
+``safety_brake_accel``, ...), the J2 plant's own numbers (``j2_mass``, ``j2_mu``, ...) and the CW
+plant's (``cw_n``, ``cw_mass``). A plant factor applies wherever its class sits inside a preset
+(found by type: a new preset needs no entry). Its role is read from the class
+(``jaxsat.params``): data (a per-run input of one program), grouped (data that also sets a
+derived static value, e.g. the substep counts) or structure (it selects the program).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import jax
+
 from jaxsat.dynamics.quadrotor import GustParams, MocapParams, QuadParams, SafetyParams
 from jaxsat.params import data_fields
-from jaxsat.plants.j2 import ChiefOrbit
+from jaxsat.plants.cw import CWPlant
+from jaxsat.plants.j2 import ChiefOrbit, J2Plant
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.plants.timing import Timing
 from jaxsat.rta.barriers import RTAParams
 from jaxsat.scenarios import EXPERIMENTS
 
-__all__ = ["Factor", "FACTORS", "plant_path", "factor_table_markdown"]
+__all__ = ["Factor", "FACTORS", "ROLES", "find_path", "plant_path", "factor_table_markdown"]
+
+
+ROLES = {
+    "data": "data (one program)",
+    "grouped": "data; levels that change derived counts or constants are separate programs",
+    "structure": "structure (groups programs)",
+}
 
 
 @dataclasses.dataclass(frozen=True)
 class Factor:
-    """A sweep factor: value kind, what it acts on, its field path and whether it is data."""
+    """A sweep factor: value kind, what it acts on, its field and its role.
+
+    role: "data" (a per-run input of one program), "grouped" (data, but it also sets static
+    values derived from it: the timing's substep counts, the CW plant's exact matrices, so
+    levels that change those are separate programs), or "structure" (it selects the program).
+    cls: the config class whose field it sets (None for the scenario-level factors).
+    """
 
     name: str
     kind: str  # "float" | "int" | "bool" | "choice"
-    target: str  # "scenario" | "geometry" | "rta" | "timing" | "orbit" | "cps"
-    batched: bool  # data: a per-run input of one program; else it selects the program
+    target: str  # "scenario" | "geometry" | "rta" | "plant"
+    role: str
     doc: str
     choices: tuple = ()
-    field: str = ""  # dotted field path on the target object (rta: on RTAParams)
+    field: str = ""  # the field on the target object (rta: on RTAParams)
+    cls: type | None = None
+
+    @property
+    def batched(self) -> bool:
+        """A per-run input of one compiled program, whatever its levels."""
+        return self.role == "data"
 
     @property
     def attr(self) -> str:
@@ -43,29 +67,36 @@ class Factor:
 
 _SCENARIO = (
     Factor(
-        "experiment", "choice", "scenario", False, "base experiment", tuple(sorted(EXPERIMENTS))
+        "experiment",
+        "choice",
+        "scenario",
+        "structure",
+        "base experiment",
+        tuple(sorted(EXPERIMENTS)),
     ),
-    Factor("plant", "choice", "scenario", False, "plant preset", PLANT_NAMES),
-    Factor("rta", "bool", "scenario", False, "RTA filter on/off"),
-    Factor("waypoint_timeout", "float", "scenario", True, "s per waypoint task"),
-    Factor("waypoint_scale", "float", "geometry", True, "factor on every waypoint"),
-    Factor("start_offset_x", "float", "geometry", True, "added to every start x, m"),
-    Factor("start_offset_y", "float", "geometry", True, "added to every start y, m"),
-    Factor("start_offset_z", "float", "geometry", True, "added to every start z, m"),
-    Factor("acceptance_radius", "float", "geometry", True, "waypoint acceptance radius, m"),
+    Factor("plant", "choice", "scenario", "structure", "plant preset", PLANT_NAMES),
+    Factor("rta", "bool", "scenario", "structure", "RTA filter on/off"),
+    Factor("waypoint_timeout", "float", "scenario", "data", "s per waypoint task"),
+    Factor("waypoint_scale", "float", "geometry", "data", "factor on every waypoint"),
+    Factor("start_offset_x", "float", "geometry", "data", "added to every start x, m"),
+    Factor("start_offset_y", "float", "geometry", "data", "added to every start y, m"),
+    Factor("start_offset_z", "float", "geometry", "data", "added to every start z, m"),
+    Factor("acceptance_radius", "float", "geometry", "data", "waypoint acceptance radius, m"),
 )
 
-#: (target, config class, factor-name prefix, doc prefix)
+#: (config class, factor-name prefix): the RTA's parameters, and every parameter class found
+#: inside a plant preset (by type, wherever it sits: a new preset needs no entry here)
 _CONFIGS = (
-    ("rta", RTAParams, "", "RTAParams"),
-    ("timing", Timing, "", "Timing"),
-    ("orbit", ChiefOrbit, "orbit_", "ChiefOrbit"),
-    ("cps", GustParams, "gust_", "GustParams"),
-    ("cps", MocapParams, "mocap_", "MocapParams"),
-    ("cps", QuadParams, "quad_", "QuadParams"),
-    ("cps", SafetyParams, "safety_", "SafetyParams"),
+    (RTAParams, ""),
+    (Timing, ""),
+    (ChiefOrbit, "orbit_"),
+    (J2Plant, "j2_"),
+    (CWPlant, "cw_"),
+    (GustParams, "gust_"),
+    (MocapParams, "mocap_"),
+    (QuadParams, "quad_"),
+    (SafetyParams, "safety_"),
 )
-_CPS_FIELD = {GustParams: "gust", MocapParams: "mocap", QuadParams: "quad", SafetyParams: "safety"}
 
 
 def _kind(default) -> str | None:
@@ -75,44 +106,72 @@ def _kind(default) -> str | None:
         return "int"
     if isinstance(default, float):
         return "float"
-    return None  # tuples, strings: not sweepable by value
+    return None  # tuples, strings, nested configs: not sweepable by value
+
+
+def _role(cls, name: str, default) -> str:
+    """Read from the class: static field -> structure; a data field whose change alters the
+    pytree structure (a derived static value) -> grouped; else data."""
+    if name not in data_fields(cls):
+        return "structure"
+    base = cls()
+    if isinstance(default, float):
+        tries = (default * 0.9, default * 1.1, default + 1e-3, default - 1e-3, 0.5)
+    else:
+        tries = (default + 1, default - 1)
+    for other in tries:
+        if other == default:
+            continue
+        try:
+            moved = dataclasses.replace(base, **{name: other})
+        except ValueError:
+            continue  # outside the field's range: try another value
+        same = jax.tree.structure(base) == jax.tree.structure(moved)
+        return "data" if same else "grouped"
+    raise RuntimeError(f"{cls.__name__}.{name}: no valid value near {default!r} to probe")
 
 
 def _config_factors():
     out = []
-    for target, cls, prefix, owner in _CONFIGS:
-        data = set(data_fields(cls))
+    for cls, prefix in _CONFIGS:
         for f in dataclasses.fields(cls):
             kind = _kind(f.default)
             if kind is None:
                 continue
-            head = {"rta": "", "timing": "timing.", "orbit": "orbit."}.get(target)
-            path = (head if head is not None else _CPS_FIELD[cls] + ".") + f.name
-            doc = f"{owner}.{f.name}"
-            out.append(Factor(prefix + f.name, kind, target, f.name in data, doc, (), path))
+            target = "rta" if cls is RTAParams else "plant"
+            role = _role(cls, f.name, f.default)
+            doc = f"{cls.__name__}.{f.name}"
+            out.append(Factor(prefix + f.name, kind, target, role, doc, (), f.name, cls))
     return tuple(out)
 
 
 FACTORS: dict[str, Factor] = {f.name: f for f in _SCENARIO + _config_factors()}
 
 
-def plant_path(factor: Factor, plant: str) -> str | None:
-    """The dotted field path of a plant factor on the preset `plant` (None: does not apply)."""
-    if factor.target in ("timing", "orbit"):
-        if plant == "sim":
-            return factor.field
-        if plant == "cps":
-            return "inner." + factor.field
+def find_path(obj, cls, prefix: str = "") -> str | None:
+    """Dotted path of the first instance of `cls` in obj's dataclass fields ("" for obj)."""
+    if isinstance(obj, cls):
+        return prefix
+    if not dataclasses.is_dataclass(obj):
         return None
-    if factor.target == "cps":
-        return factor.field if plant == "cps" else None
+    for f in dataclasses.fields(obj):
+        sub = find_path(getattr(obj, f.name), cls, f"{prefix}{f.name}.")
+        if sub is not None:
+            return sub
     return None
+
+
+def plant_path(factor: Factor, plant) -> str | None:
+    """The dotted field path of a plant factor on a plant object (None: does not apply)."""
+    if factor.target != "plant":
+        return None
+    where = find_path(plant, factor.cls)
+    return None if where is None else where + factor.field
 
 
 def factor_table_markdown() -> str:
     """The factor table as Markdown (docs/sweeps.md holds its output)."""
-    rows = ["| factor | kind | acts on | data or structure | field |", "|---|---|---|---|---|"]
+    rows = ["| factor | kind | acts on | role | field |", "|---|---|---|---|---|"]
     for f in FACTORS.values():
-        role = "data (one program)" if f.batched else "structure (groups programs)"
-        rows.append(f"| `{f.name}` | {f.kind} | {f.target} | {role} | {f.doc} |")
+        rows.append(f"| `{f.name}` | {f.kind} | {f.target} | {ROLES[f.role]} | {f.doc} |")
     return "\n".join(rows)

@@ -19,6 +19,7 @@ import numpy as np
 from jaxsat.experiment import make_plant, scenario_task
 from jaxsat.loop import horizon_steps
 from jaxsat.params import replace
+from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.scenarios import AgentSpec, Scenario
 from jaxsat.sweep.design import SweepDesign, expand
 from jaxsat.sweep.factors import FACTORS, Factor, plant_path
@@ -31,11 +32,11 @@ _GEOMETRY_DEFAULTS = {
 }
 
 
-def _applies(f: Factor, plant: str, rta: bool) -> bool:
-    """Whether factor f acts on a run with this plant and RTA setting."""
+def _applies(f: Factor, plant, rta: bool) -> bool:
+    """Whether factor f acts on a run with this plant (object) and RTA setting."""
     if f.target == "rta":
         return rta
-    if f.target in ("timing", "orbit", "cps"):
+    if f.target == "plant":
         return plant_path(f, plant) is not None
     return True
 
@@ -107,16 +108,14 @@ def _geometry(base: Scenario, vals: dict, names) -> Scenario:
 
 
 def _plant(scen: Scenario, live: dict):
-    over = {plant_path(FACTORS[k], scen.plant): v for k, v in live.items()}
-    over = {p: v for p, v in over.items() if p is not None}
+    """The scenario's registry preset with the plant factors in `live` applied (validated)."""
+    plant = make_plant(scen)
     try:
-        plant = make_plant(scen)
-        for path, v in over.items():
-            plant = replace(plant, path, v)
+        for k, v in live.items():
+            plant = replace(plant, plant_path(FACTORS[k], plant), v)
         return plant
     except ValueError as e:
-        names = [k for k in live if plant_path(FACTORS[k], scen.plant) is not None]
-        raise _wrap(names, e, live) from None
+        raise _wrap(list(live), e, live) from None
 
 
 def _filter(live: dict):
@@ -129,7 +128,7 @@ def _filter(live: dict):
         raise _wrap(list(kw), e, live) from None
 
 
-_PLANT_TARGETS = ("timing", "orbit", "cps")
+_PLANT_TARGETS = ("plant",)
 
 
 class _Objects:
@@ -154,7 +153,8 @@ class _Objects:
         base = self._get(("base", exp), lambda: self.design.base_scenario(exp))
         kind = vals.get("plant", base.plant)
         rta_on = vals.get("rta", base.rta)
-        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], kind, rta_on)}
+        preset = self._get(("preset", kind), lambda: make_preset(kind))
+        live = {k: v for k, v in vals.items() if _applies(FACTORS[k], preset, rta_on)}
         skey = ("scen", exp, kind, rta_on) + self._pick(live, ("geometry", "scenario"))
 
         def scen_make():

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsat.experiment import METRICS, RunConfig, controller_for
+from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
@@ -118,7 +119,8 @@ def run_sweep(
     policy_id: recorded in the manifest; resuming with another policy is refused.
     max_chunks: stop after computing this many chunks (re-run to continue).
     config: controller constants (default: the policy's; a policy trained with another f_c,
-    observation scale, mass or period than a run's plant is refused before any compute).
+    observation scale, mass or period than a plant preset of the design is refused before
+    any compute).
     executor: where chunks are computed: None (this process, ``LocalExecutor``) or a
     ``jaxsat.sweep.ray_exec.RayExecutor`` (chunks as Ray tasks); this process stays the
     single writer of the table either way, so resume and exactly-once rows are the same.
@@ -131,9 +133,10 @@ def run_sweep(
     if executor is None:
         executor = LocalExecutor(batch_mesh() if mesh is None else mesh)
     groups = plan(design)
-    for g in groups:  # every distinct plant of the design, before any compute
-        for v in np.unique(g.variant, return_index=True)[1]:
-            config = controller_for(policy, g.run(int(v))[0], config)
+    # the policy against every plant preset the design uses, before any compute (plant
+    # factors such as j2_mass are a deliberate model mismatch and are not refused)
+    for kind in dict.fromkeys(g.key[1] for g in groups):
+        config = controller_for(policy, make_preset(kind), config)
     pts = expand(design)
     columns = _columns(design)
     manifest = {
