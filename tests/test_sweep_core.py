@@ -103,3 +103,28 @@ def test_sim_sweep_replicates_match_the_scenario_runner():
     assert np.unique(times).size == 4  # timing jitter: four distinct runs
     ref = run_scenario(experiment("exp1", "sim"), policy, runs=8, seed=0)["time_s"]
     assert abs(times.mean() - ref.mean()) < 1.0, (times, ref)
+
+
+def test_a_second_writer_of_one_output_is_refused_and_a_dead_ones_lock_taken_over(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from jaxsat.sweep.store import CSVStore
+
+    d = _design({"plant": ["cw"]}, replicates=1)
+    out = tmp_path / "t.csv"
+    holder = CSVStore(out, {"columns": ["run_id"], "chunk": 1}).open()
+    with pytest.raises(ValueError, match=f"pid {os.getpid()}"):
+        run_sweep(d, pd_policy, out, progress=False)
+    holder.close()
+    # a process that took the lock and died: the kernel dropped it, the next writer takes over
+    code = (
+        "import fcntl, os, sys; fd = os.open(sys.argv[1], os.O_RDWR | os.O_CREAT); "
+        "fcntl.flock(fd, fcntl.LOCK_EX); os.write(fd, b'999999'); os._exit(0)"
+    )
+    out2 = tmp_path / "u.csv"
+    subprocess.run([sys.executable, "-c", code, str(out2) + ".lock"], check=True)
+    assert (tmp_path / "u.csv.lock").read_text() == "999999"
+    assert run_sweep(d, pd_policy, out2, progress=False).num_rows == 1
+    assert (tmp_path / "u.csv.lock").read_text().strip() == str(os.getpid())  # taken over

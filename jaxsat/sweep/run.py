@@ -31,7 +31,7 @@ def _rows(design, pts, run_ids, metrics) -> dict[str, np.ndarray]:
     return cols
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(kw_only=True)
 class Job:
     """One chunk to compute: its program's shared part, its runs and their per-run inputs.
 
@@ -93,7 +93,16 @@ def _jobs(design, groups, policy, config, *, chunk_runs, done, devices, mesh):
                     return a.reshape(shape + a.shape[1:])
 
                 keys = blk(run_keys(design.seed, ids[idx]))
-                yield Job(gi, seq, ids, missing, shared, keys, [blk(a) for a in g.leaves(pos)])
+                batched = [blk(a) for a in g.leaves(pos)]
+                yield Job(
+                    group=gi,
+                    seq=seq,
+                    ids=ids,
+                    missing=missing,
+                    shared=shared,
+                    keys=keys,
+                    batched=batched,
+                )
             seq += 1
 
 
@@ -125,8 +134,6 @@ def run_sweep(
     ``jaxsat.sweep.ray_exec.RayExecutor`` (chunks as Ray tasks); this process stays the
     single writer of the table either way, so resume and exactly-once rows are the same.
     """
-    import pyarrow as pa
-
     from jaxsat.sharding import batch_mesh
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -180,23 +187,56 @@ def run_sweep(
     )
     if max_chunks is not None:
         jobs = itertools.islice(jobs, max_chunks)
-    mem_parts: list = []
-    computed = 0
-    for job, res in executor.map(jobs):
+    writer = _Writer(
+        design=design,
+        pts=pts,
+        columns=columns,
+        store=store,
+        done=done,
+        bar=bar,
+        n_groups=len(groups),
+    )
+    try:
+        for job, res in executor.map(jobs):
+            writer.write(job, res)
+    finally:
+        if store is not None:
+            store.close()
+    if max_chunks is not None and len(done) < design.n_runs:
+        log(f"stopped after {writer.chunks} chunk(s) (max_chunks); re-run to continue")
+    return store.read() if store is not None else _mem_table(writer.parts)
+
+
+@dataclasses.dataclass(kw_only=True)
+class _Writer:
+    """The driver's side of a chunk: rows from its results, written to the store (or kept in
+    memory), its run ids marked done, the progress bar advanced."""
+
+    design: SweepDesign
+    pts: dict
+    columns: list
+    store: object
+    done: set
+    bar: Progress
+    n_groups: int
+    chunks: int = 0
+    parts: list = dataclasses.field(default_factory=list)
+
+    def write(self, job: Job, res: dict):
+        import pyarrow as pa
+
+        design, done = self.design, self.done
         m = len(job.ids)
         res = {k: np.asarray(v).reshape(-1)[:m][job.missing] for k, v in res.items()}
-        cols = _rows(design, pts, job.ids[job.missing], res)
-        table = pa.table({c: cols[c] for c in columns})
-        if store is not None:
-            store.write(table, job.seq)
+        cols = _rows(design, self.pts, job.ids[job.missing], res)
+        table = pa.table({c: cols[c] for c in self.columns})
+        if self.store is not None:
+            self.store.write(table, job.seq)
         else:
-            mem_parts.append(table)
+            self.parts.append(table)
         done.update(int(i) for i in job.ids[job.missing])
-        computed += 1
-        bar.update(int(job.missing.sum()), f"(program {job.group + 1}/{len(groups)})")
-    if max_chunks is not None and len(done) < design.n_runs:
-        log(f"stopped after {computed} chunk(s) (max_chunks); re-run to continue")
-    return store.read() if store is not None else _mem_table(mem_parts)
+        self.chunks += 1
+        self.bar.update(int(job.missing.sum()), f"(program {job.group + 1}/{self.n_groups})")
 
 
 def _mem_table(parts):

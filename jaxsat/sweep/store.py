@@ -15,17 +15,61 @@ MANIFEST_FORMAT = "jaxsat-sweep/1"
 
 
 class _Store:
-    """Results table on disk: manifest check, ids already written, append, read."""
+    """Results table on disk: manifest check, ids already written, append, read.
+
+    ``open`` takes an exclusive lock (``<out>.lock``, flock: the kernel drops it when its
+    process dies, so a killed writer's lock is simply taken over): a second writer of the same
+    table is refused with the holder's pid. ``close`` releases it."""
 
     def __init__(self, path: Path, manifest: dict):
         self.path = path
         self.manifest = manifest
+        self._lock_fd = None
 
     @property
     def manifest_path(self) -> Path:
         raise NotImplementedError
 
+    @property
+    def lock_path(self) -> Path:
+        return self.path.with_name(self.path.name + ".lock")
+
+    def _lock(self):
+        import fcntl
+
+        self.lock_path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ValueError(
+                f"sweep output {self.path} is being written by another process (pid "
+                f"{holder}, lock {self.lock_path}); wait for it to finish or stop it"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._lock_fd = fd
+
+    def close(self):
+        """Release the lock (also released when the process exits)."""
+        if self._lock_fd is not None:
+            import fcntl
+
+            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
     def open(self):
+        self._lock()
+        try:
+            return self._open()
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self):
         mp = self.manifest_path
         if mp.is_file():
             old = json.loads(mp.read_text())
