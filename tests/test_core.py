@@ -17,11 +17,15 @@ from jaxsat.plants.registry import PLANT_NAMES, SIM_TIMING, make_plant
 from jaxsat.rta import RTAFilter, RTAParams
 
 JITTER = Timing(substep=0.5, period=1.0, jitter=0.3, latency=0.0)
-# a lighter lab (no lab safety filter, 20 Hz) keeps the compile of the CPS step small
+# a light lab (ideal tracking at 20 Hz, no lab safety filter) keeps the CPS step's compile
+# small; the plant clock and the keys are what is checked here (tests/test_cps.py: the lab)
 PLANTS = {
     "j2-jitter": J2Plant(timing=JITTER),
     "cps": CPSPlant(
-        inner=J2Plant(timing=JITTER), lab_rate=20.0, safety=SafetyParams(enabled=False)
+        inner=J2Plant(timing=JITTER),
+        lab_rate=20.0,
+        ideal_tracking=True,
+        safety=SafetyParams(enabled=False),
     ),
 }
 
@@ -111,23 +115,25 @@ def test_configs_are_pytrees_with_static_structure():
 
 def test_new_parameter_values_reuse_the_compiled_step():
     plant = CWPlant()
-    loop = ClosedLoop(plant, rta=RTAFilter(), controller=Controller())
     rel = jnp.asarray([[60.0, 0, 0, -2.0, 0, 0], [-60.0, 0, 0, 2.0, 0, 0]])
-    ls = loop.init(rel, jax.random.PRNGKey(0))
+    ls = ClosedLoop(plant).init(rel, jax.random.PRNGKey(0))
     step = jax.jit(lambda lp, ls, a: lp.step(ls, a))
     a = jnp.ones((2, 3))
     outs = []
     for r_c in (40.0, 55.0, 70.0):
-        lp = ClosedLoop(plant, rta=RTAFilter(RTAParams(r_c=r_c)), controller=Controller())
-        outs.append(step(lp, ls, a)[1].applied)
-    assert step._cache_size() == 1
+        filt = RTAFilter(RTAParams(r_c=r_c), qp_iters=4, qp_iters_second=4)
+        lp = ClosedLoop(plant, rta=filt, controller=Controller(f_c=0.8))
+        outs.append(np.asarray(step(lp, ls, a)[1].applied))
+    assert step._cache_size() == 1  # three radii, one compiled step
     assert not np.allclose(outs[0], outs[2])  # the value is used
-    # vmapped per-run parameters: a batch of filters in one call
+    assert np.abs(outs[0]).max() <= 1.0 + 1e-12
+    # per-run parameters in one call: jaxsat.params.stack + vmap (the sweeps' path,
+    # tests/test_sweep_core.py) -- here only the stacking of validated configs
     from jaxsat.params import stack
 
-    batch = stack([RTAFilter(RTAParams(r_c=r)) for r in (40.0, 70.0)])
-    one = jax.vmap(lambda f: ClosedLoop(plant, rta=f).step(ls, a)[1].applied)(batch)
-    np.testing.assert_allclose(one[1], outs[2], atol=1e-12)
+    batch = stack([RTAParams(r_c=r) for r in (40.0, 70.0)])
+    assert batch.r_c.tolist() == [40.0, 70.0] and batch.g0.shape == (2,)
+    assert jax.tree.structure(batch) == jax.tree.structure(RTAParams())
 
 
 def test_tree_where_selects_per_leading_index():
