@@ -237,11 +237,18 @@ class SweepDesign:
             )
         return load_scenario(path)
 
-    def fingerprint(self) -> str:
+    def fingerprint(self, points: dict | None = None) -> str:
+        """Hash of what determines the results (explicit points included when given)."""
         d = self.to_dict()
         d.pop("chunk", None)  # chunking does not change results
         if self.scenario not in EXPERIMENTS:
             d["scenario_content"] = self.base_scenario().to_dict()
+        if points is not None:
+            h = hashlib.sha256()
+            for k in self.factor_names:
+                v = np.asarray(points[k])
+                h.update(k.encode() + (v.tobytes() if v.dtype != object else repr(v).encode()))
+            d["points"] = h.hexdigest()
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

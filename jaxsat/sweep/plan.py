@@ -176,9 +176,12 @@ class _Objects:
         return (exp, kind, rta_on), scen, (plant, filt, task)
 
 
-def plan(design: SweepDesign) -> list[Group]:
-    """Validate every design point and group the runs into programs (in run-id order)."""
-    pts = expand(design)
+def plan(design: SweepDesign, points: dict | None = None) -> list[Group]:
+    """Validate every design point and group the runs into programs (in run-id order).
+
+    points: explicit design points {factor: values (n_points,)} in place of the design's own
+    expansion (the rare-event engine's samples); the design's factor names and n_points."""
+    pts = expand(design) if points is None else points
     names = design.factor_names
     R = design.replicates
     objects = _Objects(design)

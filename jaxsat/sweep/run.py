@@ -119,6 +119,7 @@ def run_sweep(
     config: RunConfig | None = None,
     log: Callable[[str], None] | None = None,
     executor=None,
+    points: dict | None = None,
 ):
     """Run (or resume) a sweep; returns the results table (pyarrow.Table sorted by run_id).
 
@@ -133,22 +134,24 @@ def run_sweep(
     executor: where chunks are computed: None (this process, ``LocalExecutor``) or a
     ``jaxsat.sweep.ray_exec.RayExecutor`` (chunks as Ray tasks); this process stays the
     single writer of the table either way, so resume and exactly-once rows are the same.
+    points: explicit design points {factor: values (n_points,)} instead of the design's
+    expansion (``jaxsat.rare``); they are part of the output's fingerprint.
     """
     from jaxsat.sharding import batch_mesh
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if executor is None:
         executor = LocalExecutor(batch_mesh() if mesh is None else mesh)
-    groups = plan(design)
+    groups = plan(design, points)
     # the policy against every plant preset the design uses, before any compute (plant
     # factors such as j2_mass are a deliberate model mismatch and are not refused)
     for kind in dict.fromkeys(g.key[1] for g in groups):
         config = controller_for(policy, make_preset(kind), config)
-    pts = expand(design)
+    pts = expand(design) if points is None else points
     columns = _columns(design)
     manifest = {
         "format": MANIFEST_FORMAT,
-        "fingerprint": design.fingerprint(),
+        "fingerprint": design.fingerprint(points),
         "policy": policy_id,
         "columns": columns,
         "chunk": int(chunk or design.chunk or DEFAULT_CHUNK),
