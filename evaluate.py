@@ -6,6 +6,7 @@
     python evaluate.py baseline --trials 10000 --json baseline.json
     python evaluate.py scenario my_scenario.toml --runs 64
     python evaluate.py sweep sweep.toml      # Monte Carlo factor sweep (see docs/sweeps.md)
+    python evaluate.py rare rare.toml --json p.json   # rare-event probability (docs/rare.md)
 
 Writes results/ (JSON, CSV, tables.txt, figures/*.png) and prints the paper's tables with our
 numbers beside the paper's and the difference in percent.
@@ -247,6 +248,12 @@ def add_ray_options(p) -> None:
     )
 
 
+def cmd_rare(args) -> int:
+    from jaxsat.rare.cli import main as rare_main
+
+    return rare_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="evaluate.py",
@@ -303,6 +310,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_ray_options(w)
     w.set_defaults(fn=cmd_sweep)
+
+    q = sub.add_parser(
+        "rare", help="rare-event probability (mc, ce) or worst case (search) from a config"
+    )
+    q.add_argument("config", help="rare-event config (.toml/.yaml/.json; docs/rare.md)")
+    q.add_argument("--json", default=None, metavar="OUT", help="write the result here")
+    q.add_argument("--figure", default=None, metavar="PNG", help="draw the result here")
+    q.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="results directory, resumable (default results/rare_<name>; '-': keep in memory)",
+    )
+    q.add_argument("--policy", default=None)
+    q.set_defaults(fn=cmd_rare)
     return ap
 
 

@@ -1,0 +1,113 @@
+"""``evaluate.py rare CONFIG [--json OUT] [--figure PNG] [--out DIR]``."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from jaxsat.rare.config import load_rare_config
+from jaxsat.rare.engine import run_rare
+
+
+def _default_out(name: str) -> Path:
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+    return Path("results") / f"rare_{safe}"
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def format_summary(s: dict) -> str:
+    """A few lines for the terminal."""
+    if s["method"] == "search":
+        worst = ", ".join(f"{k} = {v:.6g}" for k, v in s["worst"].items())
+        return "\n".join(
+            [
+                f"search: worst {s['metric']} ({s['direction']}) = {s['worst_metric']:.6g} at "
+                f"{worst}",
+                f"  gradient search {s['gradient_runs']:,} runs ({s['restarts']} restarts x "
+                f"{s['steps']} steps) + {s['restarts']} re-runs; random search "
+                f"{s['random_search_runs']:,} runs: worst {s['random_search_worst']:.6g}",
+                f"  event {s['event']}: {'reached' if s['worst_in_event'] else 'not reached'}"
+                " at the worst case",
+            ]
+        )
+    lo, hi = s["ci95"]
+    lines = [
+        f"{s['method']}: P({s['event']}) = {s['p']:.4g}, 95% interval [{lo:.4g}, {hi:.4g}], "
+        f"{s['runs']:,} runs, {s['events']:,} event runs, ESS {s['ess']:.1f}"
+    ]
+    for lv in s.get("levels", []) if s["method"] == "ce" else []:
+        lines.append(
+            f"  level {lv['level']}: {lv['runs']:,} runs, level {lv['gamma']:.6g}, "
+            f"{lv['elite']:,} elite, {lv['events']:,} events"
+        )
+    if s["method"] == "ce":
+        lines.append(f"  final: {s['final']['runs']:,} runs ({s['stop']})")
+    if s.get("warning"):
+        lines.append(f"  warning: {s['warning']}")
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy."""
+    import jaxsat
+    from jaxsat.sweep.store import _policy_fingerprint
+
+    cfg = load_rare_config(args.config)
+    out = None if args.out == "-" else Path(args.out) if args.out else _default_out(cfg.name)
+    print(
+        f"rare {cfg.name}: method {cfg.method}, event {cfg.event}, budget {cfg.budget:,} runs, "
+        f"factors {', '.join(cfg.factor_names)} -> {out or 'memory'}",
+        file=sys.stderr,
+    )
+    policy = jaxsat.load_policy(args.policy)
+    t0 = time.perf_counter()
+    try:
+        res = run_rare(cfg, policy, out, policy_id=_policy_fingerprint(args.policy))
+    except KeyboardInterrupt:
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
+        print(
+            f"evaluate.py: interrupted: finished chunks are kept in {out}; "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    s = res.summary
+    s["seconds"] = time.perf_counter() - t0
+    print(format_summary(s))
+    if args.json:
+        p = Path(args.json)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(_jsonable(s), indent=2, allow_nan=False))
+        print(f"wrote {p}")
+    if args.figure:
+        from jaxsat.rare.figure import rare_figure
+
+        try:
+            print(f"wrote {rare_figure(res, args.figure, policy)}")
+        except Exception as e:  # noqa: BLE001 - a drawing failure never changes the result
+            reason = " ".join(f"{type(e).__name__}: {e}".split())
+            print(f"evaluate.py: warning: figure not written: {reason}", file=sys.stderr)
+    if s.get("nonfinite"):
+        print(
+            f"evaluate.py: error: non-finite event metric in {s['nonfinite']:,} runs",
+            file=sys.stderr,
+        )
+        return 3
+    return 0

@@ -1,0 +1,466 @@
+"""Rare-event configs: scenario, plant, RTA preset, event, method, budget and perturbations.
+
+Validated like sweep designs (``jaxsat.sweep.design``) and with the same factor names
+(``jaxsat.sweep.factors.FACTORS``). Format in docs/rare.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+from scipy import special
+
+from jaxsat.experiment import METRICS
+from jaxsat.sweep.design import SweepDesign, _check_value
+from jaxsat.sweep.factors import FACTORS
+from jaxsat.validation import read_mapping_file
+
+__all__ = [
+    "RTA_PRESETS",
+    "Clause",
+    "Event",
+    "Perturb",
+    "RareConfig",
+    "load_rare_config",
+    "parse_event",
+]
+
+
+def _rta_presets():
+    from jaxsat.rta import RTAParams
+
+    # name -> RTAParams factory (None: RTA off). A preset is applied as the RTAParams fields
+    # where it differs from the defaults, which are sweep factors; adding one is one line.
+    return {
+        "off": None,
+        "pure": RTAParams.pure,
+        "default": RTAParams,
+    }
+
+
+RTA_PRESETS = tuple(_rta_presets())
+#: presets named by SPEC 7 that this version does not have yet (why, for the error message)
+_NOT_YET = {"robust": "the robust RTA filter (RTAParams.robust()) is not available yet"}
+METHODS = ("mc", "ce", "search")
+_OPS = ("<=", ">=", "<", ">")
+
+
+def _err(msg: str) -> ValueError:
+    return ValueError(f"rare-event config: {msg}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Clause:
+    """One event clause ``metric op threshold``."""
+
+    metric: str
+    op: str
+    threshold: float
+
+    def holds(self, v: np.ndarray) -> np.ndarray:
+        t = self.threshold
+        return {"<": v < t, "<=": v <= t, ">": v > t, ">=": v >= t}[self.op]
+
+    @property
+    def upper(self) -> bool:
+        """True when the event is a large metric (``>``, ``>=``)."""
+        return self.op in (">", ">=")
+
+    def __str__(self) -> str:
+        return f"{self.metric} {self.op} {self.threshold:g}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Event:
+    """Any of its clauses. The score S (event: S >= 0, or S > 0 for strict clauses) is the
+    clause's margin in metric units for one clause (metric - threshold for ``>``, threshold -
+    metric for ``<``), and the largest relative margin (margin / |threshold|) for several."""
+
+    clauses: tuple[Clause, ...]
+
+    def _scale(self, c: Clause) -> float:
+        return 1.0 if len(self.clauses) == 1 else max(abs(c.threshold), 1e-12)
+
+    def margins(self, cols: dict) -> np.ndarray:
+        out = []
+        for c in self.clauses:
+            v = np.asarray(cols[c.metric], np.float64)
+            m = (v - c.threshold) if c.upper else (c.threshold - v)
+            out.append(m / self._scale(c))
+        s = np.max(np.stack(out), axis=0)
+        return np.where(np.isnan(s), -np.inf, s)  # a NaN run is never an event
+
+    def holds(self, cols: dict) -> np.ndarray:
+        h = np.zeros(np.asarray(cols[self.clauses[0].metric]).shape, bool)
+        for c in self.clauses:
+            h |= c.holds(np.asarray(cols[c.metric], np.float64))
+        return h
+
+    def __str__(self) -> str:
+        return " or ".join(str(c) for c in self.clauses)
+
+
+def parse_event(spec) -> Event:
+    """``"<metric> <op> <threshold>"`` or a list of them (any holds)."""
+    items = spec if isinstance(spec, (list, tuple)) else [spec]
+    if not items:
+        raise _err("event: empty list")
+    clauses = []
+    for s in items:
+        if not isinstance(s, str):
+            raise _err(f"event {s!r} is not a string '<metric> <op> <threshold>'")
+        m = re.fullmatch(r"\s*([A-Za-z_][A-Za-z0-9_]*)\s*(<=|>=|<|>)\s*(\S+)\s*", s)
+        if m is None:
+            raise _err(f"event {s!r} is not '<metric> <op> <threshold>' (op one of < <= > >=)")
+        metric, op, thr = m.groups()
+        if metric not in METRICS:
+            raise _err(f"event {s!r}: unknown metric {metric!r}; metrics: {', '.join(METRICS)}")
+        try:
+            t = float(thr)
+        except ValueError:
+            raise _err(f"event {s!r}: threshold {thr!r} is not a number") from None
+        if not math.isfinite(t):
+            raise _err(f"event {s!r}: threshold must be finite")
+        clauses.append(Clause(metric, op, t))
+    return Event(tuple(clauses))
+
+
+@dataclasses.dataclass(frozen=True)
+class Perturb:
+    """An uncertain factor: ``normal`` (mean, sd) or ``uniform`` (lo, hi).
+
+    Every factor is the image of a standard normal latent z: normal x = mean + sd z, uniform
+    x = lo + (hi - lo) Phi(z). Sampling families (ce) and likelihood ratios live in z."""
+
+    name: str
+    dist: str
+    a: float  # mean | lo
+    b: float  # sd | hi
+
+    def to_x(self, z: np.ndarray) -> np.ndarray:
+        z = np.asarray(z, np.float64)
+        if self.dist == "normal":
+            return self.a + self.b * z
+        return self.a + (self.b - self.a) * special.ndtr(z)
+
+    def box(self, box_sd: float) -> tuple[float, float]:
+        """The search box: [lo, hi], or mean +- box_sd sd for a normal factor."""
+        if self.dist == "uniform":
+            return self.a, self.b
+        return self.a - box_sd * self.b, self.a + box_sd * self.b
+
+    def to_json(self) -> dict:
+        if self.dist == "normal":
+            return {"dist": "normal", "mean": self.a, "sd": self.b}
+        return {"dist": "uniform", "min": self.a, "max": self.b}
+
+
+def _parse_perturb(name: str, spec) -> Perturb:
+    where = f"perturb.{name}"
+    if name not in FACTORS:
+        raise _err(f"unknown factor {name!r} in [{where}]; known factors: {', '.join(FACTORS)}")
+    f = FACTORS[name]
+    if f.kind != "float":
+        raise _err(f"[{where}]: a {f.kind} factor cannot be perturbed continuously")
+    if not f.batched:
+        raise _err(
+            f"[{where}]: {name} is structure (it selects the compiled program); only data "
+            "factors can be perturbed: set it in [fixed]"
+        )
+    if not isinstance(spec, dict):
+        raise _err(f"[{where}] must be a table with dist = 'normal' or 'uniform'")
+    dist = spec.get("dist")
+    keys = {"normal": ("mean", "sd"), "uniform": ("min", "max")}
+    if dist not in keys:
+        raise _err(f"[{where}]: dist must be 'normal' or 'uniform', got {dist!r}")
+    want = keys[dist]
+    bad = set(spec) - {"dist", *want}
+    missing = [k for k in want if k not in spec]
+    if bad or missing:
+        raise _err(
+            f"[{where}]: dist = {dist!r} takes exactly {' and '.join(want)}"
+            + (f"; unknown key(s) {sorted(bad)}" if bad else "")
+            + (f"; missing {missing}" if missing else "")
+        )
+    a, b = (spec[k] for k in want)
+    for k, v in zip(want, (a, b), strict=True):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise _err(f"[{where}]: {k} must be a finite number, got {v!r}")
+    a, b = float(a), float(b)
+    if dist == "normal" and not b > 0:
+        raise _err(f"[{where}]: sd must be > 0, got {b!r}")
+    if dist == "uniform" and not b > a:
+        raise _err(f"[{where}]: empty range, min {a!r} >= max {b!r}")
+    return Perturb(name, dist, a, b)
+
+
+_SECTIONS = {
+    "ce": {
+        "rho": 0.1,
+        "runs_per_level": 1000,
+        "final_runs": None,
+        "max_levels": 20,
+        "min_sd": 0.5,
+    },
+    "search": {"restarts": 8, "lr": 0.05, "box_sd": 3.0, "temperature": None},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class RareConfig:
+    """A validated rare-event config (see docs/rare.md)."""
+
+    name: str
+    scenario: str
+    plant: str
+    rta: str
+    event: Event
+    method: str
+    budget: int
+    seed: int
+    perturb: tuple[Perturb, ...]
+    fixed: tuple[tuple[str, object], ...] = ()
+    block: int = 512
+    chunk: int | None = None
+    ce: tuple[tuple[str, object], ...] = ()
+    search: tuple[tuple[str, object], ...] = ()
+    base_dir: str = "."
+    raw: str = "{}"  # the config as given (JSON), for the fingerprint
+
+    _KEYS = (
+        "name",
+        "scenario",
+        "plant",
+        "rta",
+        "event",
+        "method",
+        "budget",
+        "seed",
+        "block",
+        "chunk",
+        "perturb",
+        "fixed",
+        "ce",
+        "search",
+    )
+
+    @classmethod
+    def from_dict(cls, d: dict, base_dir: str | Path = ".") -> RareConfig:
+        if not isinstance(d, dict):
+            raise _err(f"must be a mapping, got {type(d).__name__}")
+        bad = set(d) - set(cls._KEYS)
+        if bad:
+            raise _err(f"unknown key(s) {sorted(bad)}; known: {', '.join(cls._KEYS)}")
+        for k in ("event", "method", "budget", "perturb"):
+            if k not in d:
+                raise _err(f"{k!r} is required")
+        name = d.get("name", "rare")
+        if not isinstance(name, str) or not name.strip():
+            raise _err(f"name must be a non-empty string, got {name!r}")
+        scenario = d.get("scenario", "exp3")
+        if not isinstance(scenario, str):
+            raise _err(f"scenario must be a string, got {scenario!r}")
+        plant = d.get("plant", "sim")
+        _check_value("plant", FACTORS["plant"], plant)
+        rta = d.get("rta", "off")
+        if rta is False:
+            rta = "off"
+        if rta not in RTA_PRESETS:
+            why = f" ({_NOT_YET[rta]})" if isinstance(rta, str) and rta in _NOT_YET else ""
+            raise _err(f"rta must be one of {', '.join(RTA_PRESETS)} (or false), got {rta!r}{why}")
+        method = d["method"]
+        if method not in METHODS:
+            raise _err(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+
+        def posint(k, v, lo=1):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise _err(f"{k} must be an integer >= {lo}, got {v!r}")
+            return v
+
+        budget = posint("budget", d["budget"])
+        seed = posint("seed", d.get("seed", 0), lo=0)
+        block = posint("block", d.get("block", 512))
+        chunk = d.get("chunk")
+        if chunk is not None:
+            posint("chunk", chunk)
+        per = d["perturb"]
+        if not isinstance(per, dict) or not per:
+            raise _err("perturb must hold at least one [perturb.<factor>] table")
+        perturb = tuple(_parse_perturb(k, v) for k, v in per.items())
+        fixed = d.get("fixed", {})
+        if not isinstance(fixed, dict):
+            raise _err("fixed must be a mapping factor -> value")
+        fx = []
+        for k, v in fixed.items():
+            if k not in FACTORS:
+                raise _err(f"unknown factor {k!r} in [fixed]; known factors: {', '.join(FACTORS)}")
+            if k in per:
+                raise _err(f"factor {k!r} is both perturbed and fixed")
+            if k in ("plant", "rta", "experiment"):
+                raise _err(f"[fixed]: set {k!r} with the top-level key, not as a factor")
+            fx.append((k, _check_value(k, FACTORS[k], v)))
+        sections = {}
+        for sec, defaults in _SECTIONS.items():
+            s = d.get(sec, {})
+            if not isinstance(s, dict):
+                raise _err(f"[{sec}] must be a table")
+            bad = set(s) - set(defaults)
+            if bad:
+                raise _err(f"[{sec}]: unknown key(s) {sorted(bad)}; known: {', '.join(defaults)}")
+            sections[sec] = tuple({**defaults, **s}.items())
+        out = cls(
+            name=name,
+            scenario=scenario,
+            plant=plant,
+            rta=rta,
+            event=parse_event(d["event"]),
+            method=method,
+            budget=budget,
+            seed=seed,
+            perturb=perturb,
+            fixed=tuple(fx),
+            block=block,
+            chunk=chunk,
+            ce=sections["ce"],
+            search=sections["search"],
+            base_dir=str(base_dir),
+            raw=json.dumps(d, sort_keys=True, default=str),
+        )
+        out._check_sections()
+        out.sweep_design(1).base_scenario()  # fail early on a bad scenario
+        return out
+
+    def _check_sections(self):
+        ce, se = dict(self.ce), dict(self.search)
+
+        def num(sec, k, v, lo, hi, integer=False):
+            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and lo <= v <= hi
+            if integer:
+                ok = ok and isinstance(v, int)
+            if not ok:
+                kind = "an integer" if integer else "a number"
+                raise _err(f"[{sec}] {k} must be {kind} in [{lo}, {hi}], got {v!r}")
+
+        num("ce", "rho", ce["rho"], 1e-3, 0.5)
+        num("ce", "runs_per_level", ce["runs_per_level"], 10, 2**31 - 1, True)
+        num("ce", "max_levels", ce["max_levels"], 1, 1000, True)
+        num("ce", "min_sd", ce["min_sd"], 0.0, 1.0)
+        if ce["final_runs"] is not None:
+            num("ce", "final_runs", ce["final_runs"], 1, 2**31 - 1, True)
+        num("search", "restarts", se["restarts"], 1, 10_000, True)
+        num("search", "lr", se["lr"], 1e-6, 1.0)
+        num("search", "box_sd", se["box_sd"], 0.1, 10.0)
+        if se["temperature"] is not None:
+            num("search", "temperature", se["temperature"], 1e-12, 1e12)
+        if self.method == "search":
+            from jaxsat.rare.search import SMOOTH_METRICS
+
+            if len(self.event.clauses) != 1:
+                raise _err("method 'search' takes a single event clause")
+            m = self.event.clauses[0].metric
+            if m not in SMOOTH_METRICS:
+                raise _err(
+                    f"method 'search' has no smooth surrogate for {m!r} (a count or an "
+                    f"indicator); searchable metrics: {', '.join(SMOOTH_METRICS)}"
+                )
+            if self.budget < 2 * se["restarts"]:
+                raise _err(
+                    f"budget {self.budget} is too small for {se['restarts']} search restarts "
+                    "(at least 2 gradient steps each)"
+                )
+        if self.method == "ce":
+            need = ce["runs_per_level"] + (ce["final_runs"] or ce["runs_per_level"])
+            if self.budget < need:
+                raise _err(
+                    f"budget {self.budget} is below one level plus the final sample ({need} "
+                    "runs): raise budget or lower [ce] runs_per_level / final_runs"
+                )
+
+    # --- derived -----------------------------------------------------------------------------
+    @property
+    def factor_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.perturb)
+
+    @property
+    def ce_opts(self) -> dict:
+        return dict(self.ce)
+
+    @property
+    def search_opts(self) -> dict:
+        return dict(self.search)
+
+    def fixed_factors(self) -> dict:
+        """Every factor held constant: plant, rta on/off, the preset's RTAParams fields, [fixed]."""
+        from jaxsat.rta import RTAParams
+
+        out = {"plant": self.plant, "rta": self.rta != "off"}
+        make = _rta_presets()[self.rta]
+        if make is not None:
+            base, preset = dataclasses.asdict(RTAParams()), dataclasses.asdict(make())
+            for k, v in preset.items():
+                if v != base[k]:
+                    if k not in FACTORS:
+                        raise _err(f"rta preset {self.rta!r}: field {k!r} is not a sweep factor")
+                    out[k] = v
+        out.update(dict(self.fixed))
+        return out
+
+    def sweep_design(self, n: int, tag: str = "", seed: int | None = None) -> SweepDesign:
+        """The sweep design of n explicit points (the factor list and the engine settings)."""
+        fixed = self.fixed_factors()
+        factors = {k: [v] for k, v in fixed.items()}
+        factors.update({p.name: [p.a] for p in self.perturb})
+        return SweepDesign.from_dict(
+            {
+                "name": f"{self.name}{' ' + tag if tag else ''}",
+                "scenario": self.scenario,
+                "seed": self.seed if seed is None else seed,
+                "design": "random",
+                "samples": int(n),
+                "block": self.block,
+                "factors": factors,
+                **({"chunk": self.chunk} if self.chunk else {}),
+            },
+            base_dir=self.base_dir,
+        )
+
+    def points(self, x: np.ndarray) -> dict:
+        """Physical factor values x (n, d) -> sweep points {factor: [value] * n}."""
+        n = x.shape[0]
+        pts = {k: [v] * n for k, v in self.fixed_factors().items()}
+        for j, p in enumerate(self.perturb):
+            pts[p.name] = [float(v) for v in x[:, j]]
+        return pts
+
+    def level_seed(self, level: int) -> int:
+        """A run-key seed per level (stochastic plants: fresh noise at every level)."""
+        return int(np.random.SeedSequence([self.seed, 16, level]).generate_state(1)[0] >> 1)
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256(self.raw.encode()).hexdigest()[:16]
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "scenario": self.scenario,
+            "plant": self.plant,
+            "rta": self.rta,
+            "event": str(self.event),
+            "method": self.method,
+            "budget": self.budget,
+            "seed": self.seed,
+            "perturb": {p.name: p.to_json() for p in self.perturb},
+            "fixed": dict(self.fixed),
+        }
+
+
+def load_rare_config(path: str | Path) -> RareConfig:
+    """A rare-event config from a .toml, .yaml/.yml or .json file."""
+    path = Path(path)
+    return RareConfig.from_dict(read_mapping_file(path, "rare-event config"), base_dir=path.parent)
