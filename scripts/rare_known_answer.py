@@ -65,6 +65,8 @@ def main(argv=None) -> int:
     ap.add_argument("--budgets", type=int, nargs="+", default=[2000, 5000, 10000, 20000])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--mc", action="store_true", help="also mc at the largest budget")
+    ap.add_argument("--min-sd", type=float, default=None, help="override [ce] min_sd")
+    ap.add_argument("--rho", type=float, default=None, help="override [ce] rho")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
 
@@ -93,6 +95,10 @@ def main(argv=None) -> int:
             d = {**raw, "budget": budget, "seed": seed, "method": "ce"}
             ce = dict(d.get("ce", {}))
             ce["runs_per_level"] = min(ce.get("runs_per_level", 1000), budget // 4)
+            if args.min_sd is not None:
+                ce["min_sd"] = args.min_sd
+            if args.rho is not None:
+                ce["rho"] = args.rho
             d["ce"] = ce
             from jaxsat.rare import RareConfig
 

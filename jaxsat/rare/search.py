@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsat.experiment import controller_for
+from jaxsat.experiment import METRICS, controller_for
 from jaxsat.loop import ClosedLoop
 from jaxsat.tasks.waypoints import run_task
 
@@ -129,16 +129,18 @@ def affine_leaves(cfg, lo: np.ndarray, hi: np.ndarray, seed: int = 0):
 
 @dataclasses.dataclass(frozen=True)
 class GradSpec:
+    """The static part of the gradient program (the metric is data: one compile serves all)."""
+
     treedef: Any
     policy: Callable
     num_steps: int
-    metric: str
-    sign: float
 
 
 @functools.partial(jax.jit, static_argnames=("spec",))
-def _grad_step(spec: GradSpec, controller, L0, J, x0, lo, hi, tau, keys, u):
-    """vmap over restarts of value_and_grad(sign * surrogate) w.r.t. u in the unit box."""
+def _grad_step(spec: GradSpec, controller, L0, J, x0, lo, hi, tau, weight, keys, u):
+    """vmap over restarts of value_and_grad(weight . surrogates) w.r.t. u in the unit box;
+    weight (len(SMOOTH_METRICS),) picks the metric and its sign. Returns the objective, every
+    metric of the run's summary (METRICS order) and the gradient."""
 
     def obj(u, key):
         x = lo + u * (hi - lo)
@@ -149,11 +151,20 @@ def _grad_step(spec: GradSpec, controller, L0, J, x0, lo, hi, tau, keys, u):
         plant, rta, task = jax.tree.unflatten(spec.treedef, leaves)
         loop = ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller)
         summ, traj = run_task(loop, task, key, spec.num_steps, trajectory=True)
-        s = surrogate(spec.metric, traj, task.start, plant.mass, tau)
-        return spec.sign * s, summ[spec.metric]
+        A = traj["true"].shape[1]
+        sur = jnp.stack(
+            [
+                surrogate(m, traj, task.start, plant.mass, tau)
+                if (m != "min_separation_m" or A > 1)
+                else jnp.zeros((), traj["true"].dtype)
+                for m in SMOOTH_METRICS
+            ]
+        )
+        mets = jnp.stack([jnp.asarray(summ[m], traj["true"].dtype) for m in METRICS])
+        return jnp.dot(weight, sur), mets
 
-    (val, metric), g = jax.vmap(jax.value_and_grad(obj, has_aux=True))(u, keys)
-    return val, metric, g
+    (val, mets), g = jax.vmap(jax.value_and_grad(obj, has_aux=True))(u, keys)
+    return val, mets, g
 
 
 def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) -> dict:
@@ -166,18 +177,21 @@ def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) ->
     treedef, L0, J, x0, num_steps, plant0 = affine_leaves(cfg, lo, hi, cfg.seed)
     controller = controller_for(policy, plant0)
     sign = 1.0 if c.upper else -1.0
-    spec = GradSpec(treedef, policy, num_steps, c.metric, sign)
+    spec = GradSpec(treedef, policy, num_steps)
+    weight = jnp.asarray([sign if m == c.metric else 0.0 for m in SMOOTH_METRICS])
+    mi = METRICS.index(c.metric)
     rng = np.random.default_rng([cfg.seed, 16, 4])
     u = rng.uniform(size=(restarts, len(lo)))
     keys = jnp.asarray(run_keys(cfg.level_seed(99), np.arange(restarts)))
-    args = (controller, L0, J, jnp.asarray(x0), jnp.asarray(lo), jnp.asarray(hi), tau, keys)
+    args = (controller, L0, J, jnp.asarray(x0), jnp.asarray(lo), jnp.asarray(hi), tau, weight)
+    args = args + (keys,)
     m1, m2 = np.zeros_like(u), np.zeros_like(u)
     b1, b2, eps, lr = 0.9, 0.999, 1e-8, float(o["lr"])
     best_u, best_m = u.copy(), np.full(restarts, -np.inf)
     trace = []
     for k in range(steps):
-        _, metric, g = _grad_step(spec, *args, jnp.asarray(u))
-        metric, g = np.asarray(metric, np.float64), np.asarray(g, np.float64)
+        _, mets, g = _grad_step(spec, *args, jnp.asarray(u))
+        metric, g = np.asarray(mets, np.float64)[:, mi], np.asarray(g, np.float64)
         g = np.where(np.isfinite(g), g, 0.0)
         better = sign * metric > best_m
         best_m = np.where(better, sign * metric, best_m)
