@@ -24,7 +24,11 @@ EVENTS = {
     "speed": "max_speed > 3.05",
     "missed target": "targets_reached < 8",
 }
-SEARCH = {"separation": "min_separation_m < 49.0", "speed": "max_speed > 3.05"}
+SEARCH = {
+    "separation": "min_separation_m < 49.0",
+    "chief distance": "min_chief_distance_m < 49.0",
+    "speed": "max_speed > 3.05",
+}
 
 
 def main(argv=None) -> int:
@@ -149,8 +153,8 @@ def _search(args, raw, preset, policy, save, figs):
             }
         )
         r = run_rare(c, policy, None, progress=False)
-        save(f"{preset}_search_{what}", r.summary)
-        rare_figure(r, figs / f"rare_exp3_{preset}_worst_{what}.png", policy)
+        save(f"{preset}_search_{what.replace(' ', '_')}", r.summary)
+        rare_figure(r, figs / f"rare_exp3_{preset}_worst_{what.replace(' ', '_')}.png", policy)
         s = r.summary
         print(
             f"[{preset}] search {what}: worst {s['worst_metric']:.5g} at {s['worst']} "

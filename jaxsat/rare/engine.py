@@ -316,6 +316,7 @@ def run_search(cfg: RareConfig, eng: Engine) -> RareResult:
         "random_search_worst_at": {k: float(v) for k, v in zip(names, xr[ir], strict=True)},
         "random_search_runs": cfg.budget,
         "trace": gs["trace"],
+        "nonfinite_gradients": gs["nonfinite_gradients"],
     }
     return RareResult(cfg, summary, [st])
 

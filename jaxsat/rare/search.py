@@ -12,14 +12,17 @@ the policy, the RTA filter's QP and the plant.
 
 Surrogates (from the trajectory, over the steps where an agent is still running):
 ``distance_m`` sum |dr|; ``delta_v`` sum |u|/m dt; ``max_speed`` tau logsumexp(|v| / tau);
-``min_separation_m`` / ``min_chief_distance_m`` -tau logsumexp(-d / tau) (soft minimum);
-``mean_intervention`` its own (smooth) formula. Waypoint switching (acceptance, timeouts) and
+``min_separation_m`` / ``min_chief_distance_m`` -tau logsumexp(-d / tau) (soft minimum).
+The objective never reads the filter's intervention size (|applied - nominal|, whose gradient
+is NaN where the filter leaves the action alone), so ``mean_intervention`` is not searchable.
+Waypoint switching (acceptance, timeouts) and
 "still running" are piecewise constant in the factors: the gradient is that of the branch
 taken (the switch times held fixed, i.e. straight-through), so it ignores the jump when a
 perturbation changes the switch step. Adam steps in the unit box, projected by clipping, from
 random restarts, tolerate those jumps; the reported worst case is always re-run by the sweep
 engine. ``targets_reached``, ``time_s`` and ``rta_active_fraction`` are counts or indicators
-with no useful gradient: search refuses them (use ce/mc).
+with no useful gradient: search refuses them (use ce/mc). A step whose gradient is not
+finite leaves that restart in place (counted in the result's ``nonfinite_gradients``).
 """
 
 from __future__ import annotations
@@ -45,7 +48,6 @@ SMOOTH_METRICS = (
     "max_speed",
     "min_separation_m",
     "min_chief_distance_m",
-    "mean_intervention",
 )
 
 
@@ -77,8 +79,6 @@ def surrogate(metric: str, traj: dict, start, mass, tau):
             raise ValueError("search: min_separation_m needs at least two agents")
         i, j = np.triu_indices(A, 1)
         return -_softmax(-_norm(pos[:, i] - pos[:, j]), tau)
-    if metric == "mean_intervention":
-        return jnp.sum(run * traj["intervention"]) / jnp.maximum(jnp.sum(run), 1.0)
     raise ValueError(
         f"search: no smooth surrogate for {metric!r}; searchable metrics: "
         f"{', '.join(SMOOTH_METRICS)}"
@@ -189,10 +189,13 @@ def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) ->
     b1, b2, eps, lr = 0.9, 0.999, 1e-8, float(o["lr"])
     best_u, best_m = u.copy(), np.full(restarts, -np.inf)
     trace = []
+    nonfinite = 0
     for k in range(steps):
         _, mets, g = _grad_step(spec, *args, jnp.asarray(u))
         metric, g = np.asarray(mets, np.float64)[:, mi], np.asarray(g, np.float64)
-        g = np.where(np.isfinite(g), g, 0.0)
+        bad = ~np.all(np.isfinite(g), axis=1)
+        nonfinite += int(bad.sum())
+        g = np.where(bad[:, None], 0.0, g)
         better = sign * metric > best_m
         best_m = np.where(better, sign * metric, best_m)
         best_u[better] = u[better]
@@ -208,4 +211,5 @@ def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) ->
         "runs": restarts * steps,
         "temperature": float(tau),
         "trace": trace,
+        "nonfinite_gradients": nonfinite,
     }
