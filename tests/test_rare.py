@@ -81,7 +81,7 @@ def test_bad_config_is_refused_naming_the_culprit(change, needle):
 
 def test_rta_presets_are_factor_values():
     assert _cfg(rta="off").fixed_factors() == {"plant": "cw", "rta": False}
-    assert _cfg(rta=False).rta == "off"
+    assert _cfg(rta=False).rta == "off" and _cfg(rta=True).rta == "default"
     assert _cfg(rta="default").fixed_factors() == {"plant": "cw", "rta": True}
     pure = _cfg(rta="pure").fixed_factors()
     assert pure == {"plant": "cw", "rta": True, "roundabout": False, "discrete_speed": False}

@@ -269,8 +269,8 @@ class RareConfig:
         plant = d.get("plant", "sim")
         _check_value("plant", FACTORS["plant"], plant)
         rta = d.get("rta", "off")
-        if rta is False:
-            rta = "off"
+        if isinstance(rta, bool):
+            rta = "default" if rta else "off"
         if rta not in RTA_PRESETS:
             why = f" ({_NOT_YET[rta]})" if isinstance(rta, str) and rta in _NOT_YET else ""
             raise _err(f"rta must be one of {', '.join(RTA_PRESETS)} (or false), got {rta!r}{why}")
