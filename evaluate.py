@@ -323,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="results directory, resumable (default results/rare_<name>; '-': keep in memory)",
     )
-    q.add_argument("--policy", default=None)
+    q.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
+    add_ray_options(q)
     q.set_defaults(fn=cmd_rare)
     return ap
 

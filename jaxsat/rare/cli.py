@@ -64,8 +64,10 @@ def format_summary(s: dict) -> str:
 
 
 def main(args) -> int:
-    """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy."""
+    """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy,
+    args.ray / args.ray_workers (the sweep engine's chunks as Ray tasks)."""
     import jaxsat
+    from jaxsat.sweep.cli import make_executor
     from jaxsat.sweep.store import _policy_fingerprint
 
     cfg = load_rare_config(args.config)
@@ -76,9 +78,12 @@ def main(args) -> int:
         file=sys.stderr,
     )
     policy = jaxsat.load_policy(args.policy)
+    executor = make_executor(args)
     t0 = time.perf_counter()
     try:
-        res = run_rare(cfg, policy, out, policy_id=_policy_fingerprint(args.policy))
+        res = run_rare(
+            cfg, policy, out, policy_id=_policy_fingerprint(args.policy), executor=executor
+        )
     except KeyboardInterrupt:
         if sys.stderr.isatty():
             sys.stderr.write("\n")
@@ -88,6 +93,9 @@ def main(args) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        if executor is not None:
+            executor.shutdown()
     s = res.summary
     s["seconds"] = time.perf_counter() - t0
     print(format_summary(s))

@@ -65,8 +65,10 @@ class Engine:
         policy_id: str = "",
         mesh=None,
         log: Callable[[str], None] | None = None,
+        executor=None,
     ):
         self.cfg, self.policy, self.mesh = cfg, policy, mesh
+        self.executor = executor
         self.progress, self.policy_id = progress, policy_id
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.out = None if out is None else Path(out)
@@ -116,6 +118,7 @@ class Engine:
             progress=self.progress,
             policy_id=self.policy_id,
             log=self.log,
+            executor=self.executor,
             points=cfg.points(np.asarray(x, np.float64)),
         )
         self.runs += len(x)
@@ -330,9 +333,21 @@ def run_rare(
     policy_id: str = "",
     mesh=None,
     log: Callable[[str], None] | None = None,
+    executor=None,
 ) -> RareResult:
-    """Run the config's method; out: a results directory (resumable) or None (in memory)."""
-    eng = Engine(cfg, policy, out, progress=progress, policy_id=policy_id, mesh=mesh, log=log)
+    """Run the config's method; out: a results directory (resumable) or None (in memory).
+    executor: where the sweep engine computes its chunks (None: this process; a
+    ``jaxsat.sweep.ray_exec.RayExecutor``: Ray tasks); search's gradient steps run here."""
+    eng = Engine(
+        cfg,
+        policy,
+        out,
+        progress=progress,
+        policy_id=policy_id,
+        mesh=mesh,
+        log=log,
+        executor=executor,
+    )
     fn = {"mc": run_mc, "ce": run_ce, "search": run_search}[cfg.method]
     res = fn(cfg, eng)
     res.summary["config"] = cfg.to_json()
