@@ -72,13 +72,13 @@ def main(args) -> int:
 
     cfg = load_rare_config(args.config)
     out = None if args.out == "-" else Path(args.out) if args.out else _default_out(cfg.name)
+    policy = jaxsat.load_policy(args.policy)
+    executor = make_executor(args)  # a bad --ray fails before any output
     print(
         f"rare {cfg.name}: method {cfg.method}, event {cfg.event}, budget {cfg.budget:,} runs, "
         f"factors {', '.join(cfg.factor_names)} -> {out or 'memory'}",
         file=sys.stderr,
     )
-    policy = jaxsat.load_policy(args.policy)
-    executor = make_executor(args)
     t0 = time.perf_counter()
     try:
         res = run_rare(
