@@ -168,7 +168,10 @@ def _parse_perturb(name: str, spec) -> Perturb:
     f = FACTORS[name]
     if f.kind != "float":
         raise _err(f"[{where}]: a {f.kind} factor cannot be perturbed continuously")
-    if not f.batched:
+    if getattr(f, "role", "data" if f.batched else "structure") == "structure":
+        # "grouped" factors (timing jitter/latency, the CW plant's n and mass) are data too:
+        # their values set derived loop counts, so a range across a count boundary is split
+        # into programs by the plan (and refused by search)
         raise _err(
             f"[{where}]: {name} is structure (it selects the compiled program); only data "
             "factors can be perturbed: set it in [fixed]"
