@@ -5,7 +5,7 @@ Examples:
   python train.py                                  # paper preset, the shipped recipe
   python train.py --preset smoke --out runs/smoke  # seconds, pipeline check
   python train.py --resume runs/paper-s0-...       # continue an interrupted run
-  python train.py --seed 0 --export policies/ll_ppo   # (re)make the shipped policy
+  python train.py --seed 0 --export jaxsat/policies/ll_ppo   # (re)make the shipped policy
 
 Training runs in float32 on every host CPU core as a separate XLA device (set in main()
 before jax is imported; importing this module changes nothing). A run directory gets

@@ -9,9 +9,10 @@ brax's own ``ppo.checkpoint.load_policy`` fails with ``KeyError: None`` for the 
 kernel initializer (its config stores ``mean_kernel_init_fn=None``); this module rebuilds
 the network from ``jaxsat_network.json`` and uses ``checkpoint.load`` + ``make_inference_fn``.
 
-Export (``policies/ll_ppo/``): ``params.npz`` (float32 observation normalizer mean/std and
-policy-network weights) + ``policy.json`` (network config, the controller constants it was
-trained with, training config, seed, wall time, final metrics, command).
+Export (``jaxsat/policies/ll_ppo/``, package data): ``params.npz`` (float32 observation
+normalizer mean/std and policy-network weights) + ``policy.json`` (network config, the
+controller constants it was trained with, training config, seed, wall time, final metrics,
+command).
 ``load_policy(path=None)`` loads the shipped policy as a ``LoadedPolicy``: callable, hashable
 (a static jit argument) and carrying those constants, which ``check_policy_constants``
 compares with a runner's.
@@ -42,7 +43,10 @@ __all__ = [
     "ControllerConstants",
     "LoadedPolicy",
     "check_policy_constants",
+    "SHIPPED_POLICIES",
     "SHIPPED_POLICY_DIR",
+    "resolve_policy_path",
+    "policy_hash",
     "network_factory",
     "save_checkpoint",
     "list_checkpoints",
@@ -55,7 +59,10 @@ __all__ = [
     "env_params_from_json",
 ]
 
-SHIPPED_POLICY_DIR = Path(__file__).resolve().parents[2] / "policies" / "ll_ppo"
+#: Shipped policies are package data (``jaxsat/policies/<name>/``), so ``load_policy()`` works
+#: from an installed wheel as well as from a checkout.
+SHIPPED_POLICIES = Path(__file__).resolve().parents[1] / "policies"
+SHIPPED_POLICY_DIR = SHIPPED_POLICIES / "ll_ppo"
 NETWORK_FILE = "jaxsat_network.json"
 COMPLETE_FILE = "COMPLETE"
 EXPORT_PARAMS = "params.npz"
@@ -309,9 +316,39 @@ def export_policy(out_dir, params, network_config: dict, meta: dict, *, controll
     return out_dir
 
 
+def resolve_policy_path(path=None) -> Path:
+    """The directory a policy argument names: None is the shipped ``ll_ppo``; a bare name of a
+    shipped policy (``ll_ppo_clean``) or a ``policies/<name>`` path that does not exist here
+    is that shipped policy; anything else is a path as given."""
+    if path is None:
+        return SHIPPED_POLICY_DIR
+    p = Path(path)
+    if p.exists():
+        return p
+    parts = p.parts
+    if len(parts) == 1 or (len(parts) == 2 and parts[0] == "policies"):
+        shipped = SHIPPED_POLICIES / parts[-1]
+        if (shipped / EXPORT_META).is_file():
+            return shipped
+    return p
+
+
+def policy_hash(path=None) -> str:
+    """sha256 (hex) over the files of a policy directory (names and bytes), or of one file."""
+    import hashlib
+
+    p = resolve_policy_path(path)
+    h = hashlib.sha256()
+    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
+    for f in files:
+        h.update((f.relative_to(p).as_posix() if p.is_dir() else f.name).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def read_export_meta(path=None) -> dict:
     """policy.json of an exported policy (default: the shipped one)."""
-    path = Path(path) if path is not None else SHIPPED_POLICY_DIR
+    path = resolve_policy_path(path)
     f = path / EXPORT_META
     if not f.is_file():
         raise CheckpointError(f"no exported policy at {path} (missing {EXPORT_META})")
@@ -324,12 +361,13 @@ def read_export_meta(path=None) -> dict:
 def load_policy(path=None) -> LoadedPolicy:
     """Deterministic jit-able policy obs (..., 6) -> action (..., 3) in [-1, 1], float32.
 
-    path: an exported policy directory (default: the shipped ``policies/ll_ppo``), or a
-    training run / checkpoints / step directory (its latest complete checkpoint). The result
-    carries its training constants as ``.controller`` (see ``ControllerConstants``) and, for
-    an export, its policy.json as ``.meta``.
+    path: an exported policy directory (default: the shipped ``jaxsat/policies/ll_ppo``; a
+    shipped policy's bare name such as ``"ll_ppo_clean"`` also works), or a training run /
+    checkpoints / step directory (its latest complete checkpoint). The result carries its
+    training constants as ``.controller`` (see ``ControllerConstants``) and, for an export,
+    its policy.json as ``.meta``.
     """
-    path = Path(path) if path is not None else SHIPPED_POLICY_DIR
+    path = resolve_policy_path(path)
     if not path.exists():
         raise CheckpointError(f"policy not found: {path} does not exist")
     if not (path / EXPORT_META).is_file():
