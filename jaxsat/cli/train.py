@@ -6,11 +6,16 @@ Examples:
   python train.py --preset smoke --out runs/smoke  # seconds, pipeline check
   python train.py --resume runs/paper-s0-...       # continue an interrupted run
   python train.py --seed 0 --export jaxsat/policies/ll_ppo   # (re)make the shipped policy
+  python evaluate.py --policy runs/paper-s0-.../policy     # evaluate what you trained
 
 Training runs in float32 on every host CPU core as a separate XLA device (set in main()
 before jax is imported; importing this module changes nothing). A run directory gets
 run.json, metrics.jsonl (one line per eval) and an orbax checkpoint per eval; the final
-policy is exported to --export (default <run>/policy).
+policy is exported to --export (default <run>/policy). Compiled programs are cached in
+~/.cache/jaxsat/xla/<cpu-key>/ (JAX_COMPILATION_CACHE_DIR overrides it, '' disables it; delete
+the folder to clear it).
+
+Installed as ``jaxsat-train``; ``train.py`` in a checkout is the same program.
 """
 
 from __future__ import annotations
@@ -43,16 +48,18 @@ def configure_process(environ=os.environ) -> None:
     Every host CPU core becomes a separate XLA device (unless XLA_FLAGS already sets the
     count), and the persistent XLA compilation cache is on, so a second run of the same
     configuration skips most of the compile (JAX_COMPILATION_CACHE_DIR overrides the
-    location; "" disables it). JAX's 64-bit mode stays off: training needs no float64.
+    location; "" disables it). The default folder is per CPU and jaxlib build
+    (``jaxsat.compile_cache``): executables compiled for another CPU are never loaded, which
+    used to print pages of ``cpu_aot_loader ... SIGILL`` warnings. JAX's 64-bit mode stays
+    off: training needs no float64.
     """
+    from jaxsat.compile_cache import default_cache_dir  # imports no jax
+
     if _DEVFLAG not in environ.get("XLA_FLAGS", ""):
         environ["XLA_FLAGS"] = (
             environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
         ).strip()
-    environ.setdefault(
-        "JAX_COMPILATION_CACHE_DIR",
-        os.path.join(os.path.expanduser("~"), ".cache", "jaxsat", "xla"),
-    )
+    environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(default_cache_dir()))
     if not environ["JAX_COMPILATION_CACHE_DIR"]:
         del environ["JAX_COMPILATION_CACHE_DIR"]
 
@@ -321,6 +328,13 @@ def main(argv=None) -> int:
     except (RunError, ck.CheckpointError) as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(
+            f"train.py: interrupted; the checkpoints so far are kept in {plan.run_dir} "
+            f"(continue with: train.py --resume {plan.run_dir})",
+            file=sys.stderr,
+        )
+        return 130
     info = json.loads((plan.run_dir / "run.json").read_text())
     trained_env = WaypointParams(**ck.env_params_from_json(info["env"]))
     if res.params is None:
