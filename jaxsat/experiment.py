@@ -169,13 +169,8 @@ def run_scenario(
     return out
 
 
-def summarize(result: dict[str, Any], names=METRICS) -> dict[str, float | None]:
-    """Means and SDs over runs: {name: mean, name_sd: sd, 'runs': R}; non-finite -> None."""
-    out: dict[str, float | None] = {}
-    for k in names:
-        v = np.asarray(result[k], np.float64)
-        finite = bool(np.all(np.isfinite(v)))
-        out[k] = float(np.mean(v)) if finite else None
-        out[f"{k}_sd"] = float(np.std(v)) if finite else None
-    out["runs"] = int(np.asarray(result[names[0]]).shape[0])
-    return out
+def summarize(result: dict[str, Any], names=METRICS) -> dict[str, Any]:
+    """Per-metric mean, sd, min, max, non-finite and run counts: ``jaxsat.metrics.summarize``."""
+    from jaxsat.metrics import summarize as _summarize
+
+    return _summarize(result, names)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from jaxsat.metrics import format_cell
 from jaxsat.paper import EXPERIMENTS
 
 __all__ = ["PAPER", "TABLE_METRICS", "format_experiment_table", "percent_diff"]
@@ -44,7 +45,10 @@ def _fmt(v, fmt):
 
 
 def format_experiment_table(exp: str, results: dict[str, dict]) -> str:
-    """Text table for one experiment: per plant ours (mean +- SD), paper, diff %."""
+    """Text table for one experiment: per plant ours (mean +- SD), paper, diff %.
+
+    A metric with non-finite runs prints ``nan (k/N)``; one that does not apply (a lone
+    agent's separation) prints ``n/a``."""
     cols = [c for c in ("baseline", "cw", "sim", "cps") if c in results]
     paper = PAPER.get(exp, {})
     lines = [f"== {exp.upper()} =="]
@@ -58,10 +62,9 @@ def format_experiment_table(exp: str, results: dict[str, dict]) -> str:
         row = f"{label:<20}"
         for c in cols:
             m = results[c].get(name)
-            sd = results[c].get(f"{name}_sd")
             p = paper.get(c, {}).get(name)
-            ours = _fmt(m, fmt) + ("" if sd in (None, 0.0) else f" ({_fmt(sd, fmt)})")
-            d = percent_diff(m, p)
+            ours = format_cell(results[c], name, fmt)  # "nan (k/N)" when k runs failed
+            d = None if results[c].get(f"{name}_nonfinite") else percent_diff(m, p)
             row += f" | {ours:>16} {_fmt(p, fmt):>9} {_fmt(d, '{:+.1f}'):>7}"
         lines.append(row)
     runs = ", ".join(f"{c}: {results[c].get('runs', '-')}" for c in cols)
