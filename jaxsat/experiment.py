@@ -12,6 +12,7 @@ reuse the compiled program. Plants come from the one registry (``jaxsat.plants.r
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any
@@ -63,12 +64,14 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
 
 
 def make_filter(scenario: Scenario, **params):
-    """The RTA filter of the scenario (None when its RTA is off)."""
+    """The RTA filter of the scenario (None when its RTA is off): ``scenario.rta_params()``
+    (its ``[rta_params]``, r_c = keep_out_radius by default) with keyword overrides."""
     if not scenario.rta:
         return None
-    from jaxsat.rta import RTAFilter, RTAParams
+    from jaxsat.rta import RTAFilter
 
-    return RTAFilter(RTAParams(**params))
+    base = scenario.rta_params()
+    return RTAFilter(dataclasses.replace(base, **params) if params else base)
 
 
 def controller_for(policy, plant, config: Controller | None = None) -> Controller:

@@ -1,11 +1,17 @@
 """Experiments as data: agents, starts, waypoint lists (the HL planner's output), RTA, plant.
 
-A scenario is a frozen dataclass; build one in code, or load a JSON/TOML/YAML file:
+A scenario is a frozen dataclass; build one in code, or load a JSON/TOML/YAML file
+(docs/scenarios.md lists every key with its unit, default and range):
 
     {"name": "my-standoff", "plant": "sim", "rta": true, "acceptance_radius": 15,
-     "waypoint_timeout": 500,
+     "waypoint_timeout": 500, "keep_out_radius": 50,
+     "rta_params": {"v_c": 2.0},
      "agents": [{"start": [-200, 0, 0], "waypoints": [[300, 0, 0], [-300, 0, 0]]},
-                {"start": [0, -200, 0], "waypoints": [[0, 300, 0]], "emulated": true}]}
+                {"start": [0, -200, 0], "start_velocity": [0, 0.5, 0],
+                 "waypoints": [[0, 300, 0]], "emulated": true}]}
+
+``keep_out_radius`` is the RTA's collision radius r_c unless ``rta_params`` sets ``r_c``;
+``Scenario.rta_params()`` is the RTAParams the scenario's filter uses.
 
 Plants: "cw" (training dynamics, synchronous), "sim" (two-body + J2, asynchronous timing),
 "cps" (emulated quadrotor-in-the-loop lab; agents marked ``emulated`` fly in the lab).
@@ -25,22 +31,57 @@ from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.validation import check_positive, check_vector, read_mapping_file
 
-__all__ = ["AgentSpec", "Scenario", "PLANTS", "EXPERIMENTS", "experiment", "load_scenario"]
+__all__ = [
+    "AgentSpec",
+    "Scenario",
+    "PLANTS",
+    "EXPERIMENTS",
+    "RTA_PRESETS",
+    "MAX_START_SPEED",
+    "experiment",
+    "load_scenario",
+]
 
 PLANTS = PLANT_NAMES  # the plant registry's presets (jaxsat.plants.registry)
+
+#: Largest start speed a scenario accepts, m/s (far above the policy's ~8 m/s).
+MAX_START_SPEED = 50.0
+
+
+def _rta_presets() -> dict:
+    """Named RTAParams constructors usable as ``[rta_params] preset = ...``."""
+    from jaxsat.rta import RTAParams
+
+    out = {"default": RTAParams, "pure": RTAParams.pure}
+    if callable(getattr(RTAParams, "robust", None)):
+        out["robust"] = RTAParams.robust
+    return out
+
+
+#: Preset names of ``[rta_params] preset`` (more may exist where RTAParams defines them).
+RTA_PRESETS = ("default", "pure")
 
 
 @dataclasses.dataclass(frozen=True)
 class AgentSpec:
-    """One deputy: start position (3,) m (at rest) and its waypoint list ((3,), ...) m."""
+    """One deputy: start position (3,) m, its waypoint list ((3,), ...) m and its start velocity
+    (3,) m/s (Hill frame; default at rest)."""
 
     start: tuple[float, float, float]
     waypoints: tuple[tuple[float, float, float], ...]
     emulated: bool = True  # flown in the emulated lab when the plant is "cps"
+    start_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         start = check_vector("AgentSpec", "start", self.start, (3,))
         normalize_field(self, "start", tuple(float(v) for v in start))
+        vel = check_vector("AgentSpec", "start_velocity", self.start_velocity, (3,))
+        if float(np.linalg.norm(vel)) > MAX_START_SPEED:
+            raise ValueError(
+                f"AgentSpec.start_velocity must have speed <= {MAX_START_SPEED:g} m/s, "
+                f"got {list(vel)} ({float(np.linalg.norm(vel)):.3g} m/s)"
+            )
+        normalize_field(self, "start_velocity", tuple(float(v) for v in vel))
         if len(self.waypoints) == 0:
             raise ValueError("AgentSpec.waypoints must hold at least one waypoint, got none")
         wps = []
@@ -62,7 +103,9 @@ class Scenario:
     acceptance_radius: float = 15.0  # m
     waypoint_timeout: float = 500.0  # s per waypoint task
     position_bound: float = 1500.0  # m: every start and waypoint within this box
-    keep_out_radius: float = R_C  # m: starts must be this far from each other and the chief
+    keep_out_radius: float = R_C  # m: the RTA's r_c (unless rta_config sets it); start check
+    #: ``[rta_params]`` of a file: ((RTAParams field or "preset", value), ...), sorted
+    rta_config: tuple = ()
 
     def __post_init__(self):
         o = f"Scenario {self.name!r}"
@@ -74,6 +117,14 @@ class Scenario:
         check_positive(o, "waypoint_timeout", self.waypoint_timeout)
         check_positive(o, "position_bound", self.position_bound)
         check_positive(o, "keep_out_radius", self.keep_out_radius, allow_zero=True)
+        cfg = self.rta_config
+        if isinstance(cfg, dict):
+            cfg = tuple(sorted(cfg.items()))
+        normalize_field(self, "rta_config", tuple((str(k), v) for k, v in cfg))
+        try:
+            rta_p = self.rta_params()  # validated now, before anything compiles
+        except ValueError as e:
+            raise ValueError(f"{o}: [rta_params]: {e}") from None
         agents = tuple(a if isinstance(a, AgentSpec) else AgentSpec(**a) for a in self.agents)
         normalize_field(self, "agents", agents)
         if not agents:
@@ -87,16 +138,47 @@ class Scenario:
                         f"{o}: agent {i} {what} {list(w)} is out of bounds "
                         f"(|x|, |y|, |z| <= {b:g} m)"
                     )
+        radius, what = self.keep_out_radius, f"keep_out_radius = {self.keep_out_radius:g} m"
+        if self.rta and rta_p.r_c > radius:
+            radius, what = rta_p.r_c, f"the RTA's r_c = {rta_p.r_c:g} m ([rta_params])"
         pts = [np.zeros(3)] + [np.asarray(a.start) for a in agents]
         for i in range(len(pts)):
             for j in range(i + 1, len(pts)):
                 d = float(np.linalg.norm(pts[i] - pts[j]))
-                if d < self.keep_out_radius:
+                if d < radius:
                     who = "the chief" if i == 0 else f"agent {i}"
                     raise ValueError(
                         f"{o}: agent {j} starts {d:.1f} m from {who}, inside the keep-out radius "
-                        f"r_c = {self.keep_out_radius:g} m"
+                        f"({what})"
                     )
+
+    def rta_params(self):
+        """The RTAParams of this scenario's filter: ``rta_config``'s preset (default
+        ``RTAParams()``) with its fields, and r_c = keep_out_radius unless it sets r_c."""
+        import dataclasses as dc
+
+        from jaxsat.rta import RTAParams
+
+        cfg = dict(self.rta_config)
+        presets = _rta_presets()
+        name = cfg.pop("preset", "default")
+        if name not in presets:
+            raise ValueError(
+                f"preset must be one of {sorted(presets)}, got {name!r}"
+                + (
+                    " (RTAParams.robust() is not available in this version)"
+                    if name == "robust"
+                    else ""
+                )
+            )
+        known = {f.name for f in dc.fields(RTAParams)}
+        bad = sorted(set(cfg) - known)
+        if bad:
+            raise ValueError(f"unknown RTA parameter(s) {bad}; known: preset, {sorted(known)}")
+        if "r_c" not in cfg and self.keep_out_radius > 0:
+            cfg["r_c"] = float(self.keep_out_radius)
+        base = presets[name]()
+        return dc.replace(base, **cfg)
 
     @property
     def n_agents(self) -> int:
@@ -116,7 +198,8 @@ class Scenario:
         return self.max_waypoints * self.waypoint_timeout
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Padded arrays: start (A,3), waypoints (A,W,3), n_waypoints (A,), emulated (A,)."""
+        """Padded arrays: start (A,3) m, start_velocity (A,3) m/s, waypoints (A,W,3) m,
+        n_waypoints (A,), emulated (A,)."""
         A, W = self.n_agents, self.max_waypoints
         wps = np.zeros((A, W, 3))
         for i, a in enumerate(self.agents):
@@ -124,6 +207,7 @@ class Scenario:
             wps[i, len(a.waypoints) :] = a.waypoints[-1]
         return {
             "start": np.array([a.start for a in self.agents], dtype=np.float64),
+            "start_velocity": np.array([a.start_velocity for a in self.agents], np.float64),
             "waypoints": wps,
             "n_waypoints": np.array([len(a.waypoints) for a in self.agents], dtype=np.int32),
             "emulated": np.array([a.emulated for a in self.agents], dtype=bool),
@@ -134,8 +218,14 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict) -> Scenario:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
+        d = dict(d)
+        if "rta_params" in d:
+            rp = d.pop("rta_params")
+            if not isinstance(rp, dict):
+                raise ValueError(f"Scenario: rta_params must be a table/mapping, got {rp!r}")
+            d["rta_config"] = tuple(sorted(rp.items()))
+        known = ({f.name for f in dataclasses.fields(cls)} - {"rta_config"}) | {"rta_params"}
+        unknown = set(d) - known - {"rta_config"}
         if unknown:
             raise ValueError(
                 f"Scenario: unknown field(s) {sorted(unknown)}; known: {sorted(known)}"
@@ -146,20 +236,33 @@ class Scenario:
         for i, a in enumerate(d["agents"], start=1):
             if not isinstance(a, dict):
                 raise ValueError(f"Scenario: agent {i} must be a mapping, got {a!r}")
-            bad = set(a) - {"start", "waypoints", "emulated"}
+            fields = {"start", "waypoints", "emulated", "start_velocity"}
+            bad = set(a) - fields
             if bad:
-                raise ValueError(f"Scenario: agent {i} has unknown field(s) {sorted(bad)}")
+                raise ValueError(
+                    f"Scenario: agent {i} has unknown field(s) {sorted(bad)}; known: "
+                    f"{sorted(fields)}"
+                )
+            if "start" not in a or "waypoints" not in a:
+                raise ValueError(f"Scenario: agent {i} needs 'start' and 'waypoints'")
+            em = a.get("emulated", True)
+            if not isinstance(em, bool):
+                raise ValueError(f"Scenario: agent {i} emulated must be true or false, got {em!r}")
             agents.append(
                 AgentSpec(
                     tuple(a["start"]),
                     tuple(map(tuple, a["waypoints"])),
-                    bool(a.get("emulated", True)),
+                    em,
+                    tuple(a.get("start_velocity", (0.0, 0.0, 0.0))),
                 )
             )
         return cls(**{**d, "agents": tuple(agents)})
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """Plain dict in the file format (``rta_params`` a mapping); ``from_dict`` inverts it."""
+        d = dataclasses.asdict(self)
+        d["rta_params"] = dict(d.pop("rta_config"))
+        return d
 
 
 def load_scenario(path: str | Path) -> Scenario:
