@@ -6,7 +6,11 @@ The program is ``jaxsat.cli.train`` (installed as ``jaxsat-train``); this file o
 
 import sys
 
-from jaxsat.cli.train import main
+try:
+    from jaxsat.cli.train import main
+except KeyboardInterrupt:  # Ctrl-C while the program is still importing
+    print("train.py: interrupted while starting; nothing was written", file=sys.stderr)
+    sys.exit(130)
 
 if __name__ == "__main__":
     sys.exit(main())

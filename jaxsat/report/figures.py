@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from jaxsat.constants import F_C, R_C, V_C  # noqa: E402
 from jaxsat.experiment import METRICS  # noqa: E402
 
-__all__ = ["plot_run", "agent_colors", "pair_colors"]
+__all__ = ["plot_run", "figure_run", "agent_colors", "pair_colors"]
 
 _AXES = ("x (radial)", "y (along-track)", "z (normal)")
 _FAINT = {"lw": 0.6, "alpha": 0.3}
@@ -97,19 +97,19 @@ def _rta_limits(scenario, rta, r_c, v_c, f_c):
     return (R_C if r_c is None else r_c, V_C if v_c is None else v_c, F_C if f_c is None else f_c)
 
 
-def plot_run(
-    result: dict,
-    scenario,
-    path: str | Path,
-    *,
-    title: str,
-    r_c=None,
-    v_c=None,
-    f_c=None,
-    rta=None,
-    dpi: int = 80,
-):
-    """Save a 3x3 panel PNG of every run of a ``run_scenario(..., trajectory=True)`` result.
+def plot_run(result: dict, scenario, path: str | Path, *, title: str, dpi: int = 80, **kw):
+    """Save a 3x3 panel PNG of every run of a ``run_scenario(..., trajectory=True)`` result
+    (``figure_run``'s figure; keywords r_c, v_c, f_c, rta go to it). Returns the path."""
+    fig = figure_run(result, scenario, title=title, **kw)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=None, rta=None):
+    """The 3x3 panel matplotlib Figure of every run (module docstring).
 
     r_c, v_c, f_c default to the RTA filter's (``rta.params``), else the scenario's RTA
     parameters, else jaxsat.constants' R_C, V_C, F_C (50 m, 3 m/s, 1 N)."""
@@ -333,8 +333,4 @@ def plot_run(
         lines.append(f"{k:<22} {txt}")
     head = "run 0" + (f"   [min, max over {v.size} runs]" if v.size > 1 else "")
     ax.text(0.0, 1.0, head + "\n" + "\n".join(lines), va="top", family="monospace", fontsize=11)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    return fig

@@ -11,6 +11,44 @@ from jaxsat.sweep.design import FACTORS, SweepDesign
 
 MAX_BINS = 30
 
+#: Units of factors whose doc does not end in ", <unit>" (RTAParams, Timing, ... fields).
+_FACTOR_UNITS = {
+    "r_c": "m",
+    "v_c": "m/s",
+    "a_c": "m/s^2",
+    "f_c": "N",
+    "mass": "kg",
+    "g0": "1/s",
+    "g1": "1/s",
+    "g2": "1/s",
+    "dt": "s",
+    "beta": "N",
+    "active_tol": "N",
+    "waypoint_timeout": "s",
+    "substep": "s",
+    "period": "s",
+    "jitter": "s",
+    "latency": "s",
+}
+
+
+def _metric_label(m: str) -> str:
+    """Metric name with its unit, e.g. 'time_s [s]'."""
+    from jaxsat.metrics import UNITS
+
+    u = UNITS.get(m, "")
+    return f"{m} [{u}]" if u else m
+
+
+def _factor_label(f: str) -> str:
+    """Factor name with its unit (its doc's ', <unit>' tail or the table above), if any."""
+    fac = FACTORS.get(f)
+    unit = _FACTOR_UNITS.get(fac.attr.rsplit(".", 1)[-1] if fac else f, "")
+    if fac and not unit and ", " in fac.doc:
+        tail = fac.doc.rsplit(", ", 1)[1]
+        unit = tail if len(tail) <= 8 else ""
+    return f"{f} [{unit}]" if unit else f
+
 
 def _fmt(v: float) -> str:
     return f"{v:.6g}"
@@ -57,7 +95,7 @@ def _distribution(ax, v: np.ndarray, m: str, n: int):
         else:  # a spread below what bins can resolve
             note = f"{v.size:,} runs: {_fmt(x)} (spread {hi - lo:.1e})"
         ax.text(0.5, 0.9, note, transform=ax.transAxes, ha="center", va="top", fontsize=7)
-    ax.set_xlabel(f"{m} ({runs_label(v.size, n)})", fontsize=7)
+    ax.set_xlabel(f"{_metric_label(m)} ({runs_label(v.size, n)})", fontsize=7)
     ax.set_ylabel("runs", fontsize=7)
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
 
@@ -138,9 +176,11 @@ def summary_figure(table, design: SweepDesign, path: str | Path) -> Path | None:
                 f = factors[j]
                 _against(ax, cols[f], y, f)
                 if i == len(metrics) - 1:
-                    ax.set_xlabel(f, fontsize=8)
+                    ax.set_xlabel(_factor_label(f), fontsize=8)
                 if j == 0:
-                    ax.set_ylabel(f"{m}\n({runs_label(int(ok.sum()), n)})", fontsize=7)
+                    ax.set_ylabel(
+                        f"{_metric_label(m)}\n({runs_label(int(ok.sum()), n)})", fontsize=7
+                    )
         title = f"sweep {design.name}: {n:,} run{'s' * (n != 1)}"
         if fixed:
             title += "; " + ", ".join(f"{k} = {lv[0]}" for k, lv in fixed)
