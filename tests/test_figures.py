@@ -1,0 +1,85 @@
+"""Figures: every run drawn (run 0 bold), markers, distinct pair colours, legends outside the
+data, equal-aspect 3-D, no empty RTA panel. Synthetic trajectories: nothing compiles."""
+
+from __future__ import annotations
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+
+from jaxsat.experiment import METRICS  # noqa: E402
+from jaxsat.report.figures import figure_run, plot_run  # noqa: E402
+from jaxsat.scenarios import Scenario  # noqa: E402
+
+
+def _fake(A=5, R=3, T=60, rta=True):
+    rng = np.random.default_rng(0)
+    ang = np.linspace(0, 2 * np.pi, A, endpoint=False)
+    starts = np.stack([200 * np.cos(ang), 200 * np.sin(ang), 20 * np.arange(A)], -1)
+    agents = [
+        {"start": list(s), "waypoints": [list(-s), list(s)], "emulated": False} for s in starts
+    ]
+    sc = Scenario.from_dict({"name": "fake", "plant": "cw", "rta": rta, "agents": agents})
+    t = np.tile(np.arange(1, T + 1, dtype=float), (R, 1))
+    frac = np.linspace(0, 1, T)[None, :, None, None]
+    pos = starts[None, None] * (1 - 2 * frac) + rng.normal(0, 3, (R, T, A, 3))
+    vel = np.gradient(pos, axis=1)
+    traj = {
+        "t": t,
+        "true": np.concatenate([pos, vel], -1),
+        "obs": np.concatenate([pos, vel], -1),
+        "waypoint": np.broadcast_to(-starts, (R, T, A, 3)).copy(),
+        "nominal": rng.uniform(-1, 1, (R, T, A, 3)),
+        "applied": rng.uniform(-1, 1, (R, T, A, 3)),
+        "rta_active": (rng.uniform(size=(R, T, A)) > 0.5).astype(float),
+        "intervention": rng.uniform(0, 1, (R, T, A)),
+        "running": np.ones((R, T, A), bool),
+    }
+    res = {k: rng.uniform(1, 2, R) for k in METRICS}
+    res["trajectory"] = traj
+    return res, sc
+
+
+@pytest.mark.parametrize("rta", [True, False])
+def test_figure_panels(rta):
+    res, sc = _fake(rta=rta)
+    fig = figure_run(res, sc, title="t")
+    fig.canvas.draw()
+    axes = fig.get_axes()
+    titles = [a.get_title() for a in axes]
+    assert any("projection" in t for t in titles)
+    assert any("separations" in t for t in titles)
+    assert ("RTA activity" in titles) is rta
+    assert any("fuel" in t for t in titles) is (not rta)  # no empty RTA panel
+    # legends sit outside their axes
+    for ax in axes:
+        leg = ax.get_legend()
+        if leg is not None:
+            assert leg.get_window_extent().x0 >= ax.get_window_extent().x1 - 1, ax.get_title()
+    # separations: agent-chief for 5 agents + 10 pairs, each pair its own colour
+    sep = next(a for a in axes if a.get_title().startswith("separations"))
+    pair_lines = [ln for ln in sep.get_lines() if " - agent" in (ln.get_label() or "")]
+    assert len(pair_lines) == 10
+    assert len({tuple(np.round(ln.get_color(), 3)) for ln in pair_lines}) == 10
+    # all 3 runs drawn: 3 x (5 + 10) lines + the r_c line; run 0 bold, the others faint
+    assert len(sep.get_lines()) == 3 * 15 + 1
+    widths = sorted({ln.get_linewidth() for ln in sep.get_lines()})
+    assert widths[0] < widths[-1]
+    # the 3-D panel is to scale: box aspect proportional to the data spans
+    ax3 = next(a for a in axes if hasattr(a, "get_zlim"))
+    box = np.asarray(ax3.get_box_aspect())
+    assert box[2] / box[0] < 0.5  # z span (~80 m + noise) much smaller than x (~400 m)
+    # starts marked (circles) in the projections
+    xy = next(a for a in axes if "x-y projection" in a.get_title())
+    assert sum(1 for c in xy.collections if c.get_paths() and len(c.get_offsets()) == 1) >= 5
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_plot_run_writes_png(tmp_path):
+    res, sc = _fake(A=1, R=1)
+    p = plot_run(res, sc, tmp_path / "f" / "x.png", title="one agent")
+    assert p.is_file() and p.stat().st_size > 10_000

@@ -1,0 +1,122 @@
+"""Packaging: shipped policies are package data, console entry points; per-CPU compile cache."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+import jaxsat
+from jaxsat import compile_cache
+from jaxsat.training import checkpoints as ck
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_shipped_policies_live_in_the_package():
+    pkg = Path(jaxsat.__file__).resolve().parent
+    assert ck.SHIPPED_POLICY_DIR.resolve().is_relative_to(pkg)
+    for name in ("ll_ppo", "ll_ppo_clean"):
+        assert (pkg / "policies" / name / "params.npz").is_file()
+    # old spellings still name the shipped policies
+    assert ck.resolve_policy_path("ll_ppo_clean") == ck.SHIPPED_POLICIES / "ll_ppo_clean"
+    assert ck.resolve_policy_path("policies/ll_ppo") == ck.SHIPPED_POLICY_DIR
+    assert len(ck.policy_hash()) == 64
+
+
+def test_wheel_holds_policies_and_entry_points(tmp_path):
+    pytest.importorskip("setuptools")
+    pytest.importorskip("wheel")
+    src = tmp_path / "src"
+    # a clean copy of the tracked tree (no stale build/ folder)
+    files = subprocess.run(
+        ["git", "ls-files", "-co", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    for f in files:
+        if (ROOT / f).is_file():
+            (src / f).parent.mkdir(parents=True, exist_ok=True)
+            (src / f).write_bytes((ROOT / f).read_bytes())
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(tmp_path / "dist"),
+            str(src),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    (whl,) = (tmp_path / "dist").glob("jaxsat-*.whl")
+    names = zipfile.ZipFile(whl).namelist()
+    for n in (
+        "jaxsat/policies/ll_ppo/params.npz",
+        "jaxsat/policies/ll_ppo/policy.json",
+        "jaxsat/policies/ll_ppo_clean/params.npz",
+    ):
+        assert n in names, n
+    ep = next(n for n in names if n.endswith("entry_points.txt"))
+    text = zipfile.ZipFile(whl).read(ep).decode()
+    assert "jaxsat-evaluate = jaxsat.cli.evaluate:main" in text
+    assert "jaxsat-train = jaxsat.cli.train:main" in text
+
+
+def test_compile_cache_is_keyed_by_cpu(monkeypatch):
+    key = compile_cache.cpu_key()
+    assert key == compile_cache.cpu_key()  # stable
+    assert compile_cache.default_cache_dir() == compile_cache.CACHE_ROOT / key
+    d = compile_cache.cpu_description()
+    monkeypatch.setattr(
+        compile_cache, "cpu_description", lambda: {**d, "flags": d["flags"] + " avx512f_x"}
+    )
+    assert compile_cache.cpu_key() != key  # another instruction set: another folder
+    assert compile_cache.resolve_cache_dir({}) == compile_cache.CACHE_ROOT / compile_cache.cpu_key()
+    assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": ""}) is None
+    assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/x")
+
+
+def test_train_uses_the_per_cpu_cache(monkeypatch):
+    import jax
+
+    from jaxsat.cli import train
+
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    old = (jax.config.jax_compilation_cache_dir, jax.config.jax_enable_x64)
+    try:
+        train._configure_jax()
+        assert jax.config.jax_compilation_cache_dir == str(compile_cache.default_cache_dir())
+        assert jax.config.jax_enable_x64 is False
+    finally:
+        jax.config.update("jax_compilation_cache_dir", old[0])
+        jax.config.update("jax_enable_x64", old[1])
+
+
+def test_console_scripts_are_thin():
+    for script in ("evaluate.py", "train.py"):
+        lines = [ln for ln in (ROOT / script).read_text().splitlines() if ln.strip()]
+        assert len(lines) < 25, script
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    p = subprocess.run(
+        [sys.executable, "-m", "jaxsat.cli.evaluate", "--help"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
+    assert p.returncode == 0 and "--experiments" in p.stdout
