@@ -462,7 +462,14 @@ def _scenario_plant(sc):
 def cmd_sweep(args) -> int:
     from jaxsat.sweep import main as sweep_main
 
-    out = args.out or "the default results/sweep_<name>.parquet"
+    out = args.out
+    if out is None:
+        try:  # the sweep's own default, for the interrupt message
+            from jaxsat.sweep import _default_out, load_design
+
+            out = str(_default_out(load_design(args.config)))
+        except Exception:
+            out = "results/sweep_<name>.parquet"
     _State.set(
         kept=f"every finished chunk is kept in {out}",
         resume=f"rerun the same command to resume: {_argv_line(args)}",
