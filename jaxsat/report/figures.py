@@ -114,6 +114,7 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
     r_c, v_c, f_c default to the RTA filter's (``rta.params``), else the scenario's RTA
     parameters, else jaxsat.constants' R_C, V_C, F_C (50 m, 3 m/s, 1 N)."""
     r_c, v_c, f_c = _rta_limits(scenario, rta, r_c, v_c, f_c)
+    ref = "" if scenario.rta else " (RTA off: reference)"
     traj = result["trajectory"]
     R = int(np.asarray(traj["t"]).shape[0])
     runs = [_until_done(traj, r) for r in range(R)]
@@ -182,7 +183,9 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
             w = wps(i)
             ax.scatter(w[:, a], w[:, b], color=colors[i], marker="x", s=50)
         ax.add_patch(
-            plt.Circle((0, 0), r_c, color="k", alpha=0.12, label=f"r_c = {r_c:g} m (cross-section)")
+            plt.Circle(
+                (0, 0), r_c, color="k", alpha=0.12, label=f"r_c = {r_c:g} m (cross-section){ref}"
+            )
         )
         ax.scatter([0], [0], color="k", marker="*", s=100, label="chief")
         ax.set_aspect("equal", adjustable="datalim")
@@ -249,7 +252,7 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
             ax.plot(
                 tr["t"], sp[:, i], color=colors[i], label=lab(i) if r == 0 else None, **style_of(r)
             )
-    ax.axhline(v_c, color="r", ls="--", label=f"v_c = {v_c:g} m/s")
+    ax.axhline(v_c, color="r", ls="--", label=f"v_c = {v_c:g} m/s{ref}")
     _style(ax, "time s", "speed m/s", "speed")
 
     # separations: the authority on r_c
@@ -274,7 +277,7 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
                 label=f"{lab(i)} - {lab(j)}" if r == 0 else None,
                 **style_of(r),
             )
-    ax.axhline(r_c, color="r", ls="-", lw=1.2, label=f"r_c = {r_c:g} m")
+    ax.axhline(r_c, color="r", ls="-", lw=1.2, label=f"r_c = {r_c:g} m{ref}")
     _style(ax, "time s", "distance m (3-D)", "separations (true 3-D distances)", log=True)
 
     # RTA activity, or cumulative delta-v when the RTA is off
