@@ -90,20 +90,18 @@ def test_compile_cache_is_keyed_by_cpu(monkeypatch):
     assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/x")
 
 
-def test_train_uses_the_per_cpu_cache(monkeypatch):
-    import jax
-
+def test_train_uses_the_per_cpu_cache():
     from jaxsat.cli import train
 
-    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
-    old = (jax.config.jax_compilation_cache_dir, jax.config.jax_enable_x64)
-    try:
-        train._configure_jax()
-        assert jax.config.jax_compilation_cache_dir == str(compile_cache.default_cache_dir())
-        assert jax.config.jax_enable_x64 is False
-    finally:
-        jax.config.update("jax_compilation_cache_dir", old[0])
-        jax.config.update("jax_enable_x64", old[1])
+    env = {}
+    train.configure_process(env)
+    assert env["JAX_COMPILATION_CACHE_DIR"] == str(compile_cache.default_cache_dir())
+    env = {"JAX_COMPILATION_CACHE_DIR": "/elsewhere"}
+    train.configure_process(env)
+    assert env["JAX_COMPILATION_CACHE_DIR"] == "/elsewhere"
+    env = {"JAX_COMPILATION_CACHE_DIR": ""}
+    train.configure_process(env)
+    assert "JAX_COMPILATION_CACHE_DIR" not in env  # '' turns the cache off
 
 
 def test_console_scripts_are_thin():

@@ -34,7 +34,6 @@ from jaxsat.cli.output import (
     update_latest,
     write_manifest,
 )
-
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 
 EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
