@@ -4,14 +4,21 @@
 The program is ``jaxsat.cli.evaluate`` (installed as ``jaxsat-evaluate``); this file only runs it.
 """
 
+import os
+import signal
 import sys
 
-try:
-    from jaxsat.cli.evaluate import *  # noqa: F403  (tests and scripts use its names)
-    from jaxsat.cli.evaluate import main
-except KeyboardInterrupt:  # Ctrl-C while jax is still importing
+
+def _starting(signum, frame):  # Ctrl-C while the program is still importing
     print("evaluate.py: interrupted while starting; nothing was written", file=sys.stderr)
-    sys.exit(130)
+    os._exit(130)
+
+
+if __name__ == "__main__":  # not when imported (tests import this file)
+    signal.signal(signal.SIGINT, _starting)
+
+from jaxsat.cli.evaluate import *  # noqa: E402,F403  (tests and scripts use its names)
+from jaxsat.cli.evaluate import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -8,7 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +22,8 @@ import pytest
 import evaluate
 from jaxsat.cli.output import prepare_out
 from jaxsat.training.checkpoints import SHIPPED_POLICY_DIR
+
+ROOT = Path(__file__).resolve().parents[1]
 
 ONE = (
     'name = "one"\nplant = "cw"\n'
@@ -78,15 +85,17 @@ def test_rta_params_scenario_keeps_r_c_and_v_c_and_second_run_is_refused(files, 
 
 def test_default_folders_and_latest_link(files, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    args = ["scenario", str(files / "one.toml"), "--runs", "1", "--no-figures"]
-    assert evaluate.main(args) == 0
-    assert evaluate.main(args) == 0
+    args = ["scenario", str(files / "one.toml"), "--runs", "1"]
+    assert evaluate.main(args) == 0  # with its figure
+    assert evaluate.main([*args, "--no-figures"]) == 0
     runs = sorted(p for p in (tmp_path / "results").iterdir() if p.name != "latest")
     assert len(runs) == 2 and all("scenario-one" in p.name for p in runs)
     latest = tmp_path / "results" / "latest"
     assert latest.is_symlink() and latest.resolve() == runs[-1].resolve()
     for r in runs:
         assert {"results.json", "tables.txt", "manifest.json"} <= {p.name for p in r.iterdir()}
+    assert (runs[0] / "figures" / "one.png").stat().st_size > 10_000
+    assert not (runs[1] / "figures").exists()
     out = capsys.readouterr().out
     assert "n/a" in out  # one agent: the agent-agent separation does not apply
     assert "results/latest points at it" in out
@@ -142,7 +151,35 @@ def test_ctrl_c_prints_one_line_and_exits_130(files, tmp_path, monkeypatch, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 130
     assert len(err) == 1 and "interrupted" in err[0] and str(out) in err[0]
-    assert "rerun" in err[0]
+    assert "start again with:" in err[0] and "--overwrite" in err[0]
+
+
+def test_real_sigint_one_line_exit_130(tmp_path):
+    """A real Ctrl-C (SIGINT) at whatever point: one stderr line, exit status 130."""
+    f = tmp_path / "sim.toml"
+    f.write_text(ONE.replace('plant = "cw"', 'plant = "sim"'))
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "evaluate.py"),
+            "scenario",
+            str(f),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+    )
+    time.sleep(5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert p.returncode == 130, err[-2000:]
+    assert len(lines) == 1 and lines[0].startswith("evaluate.py: interrupted"), lines
 
 
 def _all_actions(parser):

@@ -22,7 +22,10 @@ import argparse
 import csv
 import json
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -150,6 +153,14 @@ def _argv_line(args) -> str:
     return shlex.join(["evaluate.py", *args._argv])
 
 
+def _rerun_hint(args) -> str:
+    """How to start again: the same command (a new folder), or with --overwrite for --out."""
+    line = _argv_line(args)
+    if args.out is not None and not args.overwrite:
+        return f"start again with: {line} --overwrite"
+    return f"start again with: {line}"
+
+
 def _folder(args, what: str) -> tuple[Path, Path | None]:
     """The output folder of run/scenario (checked before anything compiles) and its root."""
     if args.out is not None:
@@ -226,7 +237,7 @@ def cmd_run(args) -> int:
     write_manifest(out, manifest)
     if root is not None:
         update_latest(root, out)
-    _State.set(kept=f"manifest in {out}", resume=f"rerun: {_argv_line(args)}")
+    _State.set(kept=f"manifest in {out}", resume=_rerun_hint(args))
     jobs = [(e, p) for e in args.experiments for p in args.plants]
     total = len(jobs) + (1 if "exp1" in args.experiments else 0)
     results: dict[str, dict] = {e: {} for e in args.experiments}
@@ -418,7 +429,7 @@ def cmd_scenario(args) -> int:
     )
     if root is not None:
         update_latest(root, out)
-    _State.set(kept=f"manifest in {out}", resume=f"rerun: {_argv_line(args)}")
+    _State.set(kept=f"manifest in {out}", resume=_rerun_hint(args))
     t0 = time.perf_counter()
     res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed))
     el = time.perf_counter() - t0
@@ -459,20 +470,9 @@ def _scenario_plant(sc):
 
 
 def cmd_sweep(args) -> int:
+    """The sweep's own CLI (it reports an interrupt itself: finished chunks are kept)."""
     from jaxsat.sweep import main as sweep_main
 
-    out = args.out
-    if out is None:
-        try:  # the sweep's own default, for the interrupt message
-            from jaxsat.sweep import _default_out, load_design
-
-            out = str(_default_out(load_design(args.config)))
-        except Exception:
-            out = "results/sweep_<name>.parquet"
-    _State.set(
-        kept=f"every finished chunk is kept in {out}",
-        resume=f"rerun the same command to resume: {_argv_line(args)}",
-    )
     return sweep_main(args)
 
 
@@ -684,8 +684,25 @@ def configure_jax() -> None:
     quiet_brax_import()
 
 
+def _interrupted_line() -> str:
+    return f"evaluate.py: interrupted; kept: {_PROGRESS['kept']}; {_PROGRESS['resume']}"
+
+
+def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
+    """Ctrl-C in run/scenario/baseline: one line, exit 130 at once. A KeyboardInterrupt can be
+    swallowed (raised inside a gc callback it is only printed as 'Exception ignored'), so
+    these commands leave by os._exit; everything they keep is already on disk."""
+    try:
+        sys.stdout.flush()
+    except Exception:
+        pass
+    print(_interrupted_line(), file=sys.stderr, flush=True)
+    os._exit(130)
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    previous = None
     try:
         if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help")):
             argv.insert(0, "run")
@@ -694,18 +711,22 @@ def main(argv=None) -> int:
         if getattr(args, "fn", None) is None:
             build_parser().print_help()
             return 0
-        configure_jax()
         _State.set(kept="nothing written yet", resume="rerun the same command")
+        if threading.current_thread() is threading.main_thread():
+            # sweep: Python's KeyboardInterrupt (its CLI keeps finished chunks and says so)
+            handler = signal.default_int_handler if args.fn is cmd_sweep else _exit_on_sigint
+            previous = signal.signal(signal.SIGINT, handler)
+        configure_jax()
         return args.fn(args)
     except (ValueError, FileNotFoundError) as e:
         print(f"evaluate.py: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(
-            f"evaluate.py: interrupted; kept: {_PROGRESS['kept']}; {_PROGRESS['resume']}",
-            file=sys.stderr,
-        )
+        print(_interrupted_line(), file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
 
 if __name__ == "__main__":
