@@ -27,6 +27,7 @@ from flax import struct
 
 from jaxsat.constants import F_C, OBS_POSITION_SCALE
 from jaxsat.params import config
+from jaxsat.plants.base import Envelope
 from jaxsat.validation import check_positive
 
 __all__ = [
@@ -55,12 +56,15 @@ class Controller:
 
 @struct.dataclass
 class LoopState:
-    """Plant state, the key of the next plant step, and the measured acceleration (A, 3)
-    (measured velocity difference over the last tick; the RTA filter's input), m/s^2."""
+    """Plant state, the key of the next plant step, the measured acceleration (A, 3)
+    (measured velocity difference over the last tick; the RTA filter's input), m/s^2, and the
+    thrust applied last tick (A, 3) N (None: zero), which a latency-aware filter needs: the
+    plant holds it until the new action takes effect."""
 
     plant: Any
     key: jax.Array
     acc: jax.Array
+    held: Any = None
 
 
 @struct.dataclass
@@ -73,7 +77,8 @@ class StepInfo:
     policy and filtered thrust, N; delta_v (A,) |applied| / m * duration, m/s; rta_active (A,)
     1 where the filter changed the action; intervention (A,) |applied - nominal|, N;
     rta_fault (A,) 1 where a non-finite input forced the safe action; rta_residual (A,) QP
-    optimality residual, N.
+    optimality residual, N; envelope: the plant's true-state extremes over the step's
+    integrator substeps (``Plant.envelope``: min separations, peak speeds between ticks).
     """
 
     t: jax.Array
@@ -89,6 +94,7 @@ class StepInfo:
     intervention: jax.Array
     rta_fault: jax.Array
     rta_residual: jax.Array
+    envelope: Envelope
 
 
 def policy_input(meas: jax.Array, goal: jax.Array, scale, dtype=jnp.float32) -> jax.Array:
@@ -143,7 +149,8 @@ class ClosedLoop:
             k_init, key = jax.random.split(key)
         ps = self.plant.init(rel0, k_init)
         true = self.plant.true_state(ps)
-        return LoopState(plant=ps, key=key, acc=jnp.zeros(true.shape[:-1] + (3,), true.dtype))
+        zero = jnp.zeros(true.shape[:-1] + (3,), true.dtype)
+        return LoopState(plant=ps, key=key, acc=zero, held=zero)
 
     def observe(self, ls: LoopState) -> jax.Array:
         """The controller's measurement (A, 6)."""
@@ -164,7 +171,11 @@ class ClosedLoop:
         nominal = jnp.clip(jnp.asarray(action, dtype), -1.0, 1.0) * self.controller.f_c
         zero = jnp.zeros(nominal.shape[:-1], dtype)
         if self.rta is not None:
-            applied, info = self.rta(meas, ls.acc, nominal, plant.n)
+            if getattr(self.rta, "latency_aware", False):  # it predicts the held action
+                held = jnp.zeros_like(nominal) if ls.held is None else ls.held
+                applied, info = self.rta(meas, ls.acc, nominal, plant.n, held=held)
+            else:
+                applied, info = self.rta(meas, ls.acc, nominal, plant.n)
             applied = applied.astype(dtype)
             active, interv = info.active.astype(dtype), info.intervention.astype(dtype)
             fault, residual = info.fault.astype(dtype), info.residual.astype(dtype)
@@ -192,5 +203,7 @@ class ClosedLoop:
             intervention=interv,
             rta_fault=fault,
             rta_residual=residual,
+            envelope=plant.envelope(ps, applied, ps2),
         )
-        return LoopState(plant=ps2, key=key, acc=acc.astype(ls.acc.dtype)), info
+        held = None if ls.held is None else applied.astype(ls.held.dtype)
+        return LoopState(plant=ps2, key=key, acc=acc.astype(ls.acc.dtype), held=held), info

@@ -47,7 +47,7 @@ from jaxsat.dynamics.quadrotor import (
     tracking_command,
 )
 from jaxsat.params import config
-from jaxsat.plants.base import Plant, WrappedPlant
+from jaxsat.plants.base import Envelope, Plant, WrappedPlant, envelope_merge, envelope_of
 from jaxsat.validation import check_range
 
 __all__ = ["CPSPlant", "CPSState", "COUPLINGS"]
@@ -67,6 +67,7 @@ class CPSState:
     hist: jax.Array  # (A, Lf, 6) the same stream, long enough for the fed-back velocity
     meas: jax.Array  # (A, 6) last measured state scaled to the Hill frame, m, m/s
     filter_frac: jax.Array  # (A,) fraction of the last step's substeps the lab filter acted
+    env: Envelope  # extremes over the last step's lab substeps (true quads, space frame)
 
 
 @config(static=("emulated", "coupling", "lab_rate", "frame", "velocity_source", "ideal_tracking"))
@@ -214,6 +215,7 @@ class CPSPlant(WrappedPlant):
             hist=hist[:, : self.history_len],
             meas=meas,
             filter_frac=jnp.zeros((A,), dtype),
+            env=envelope_of(s0),
         )
 
     def step(self, state: CPSState, thrust, key):
@@ -247,7 +249,7 @@ class CPSPlant(WrappedPlant):
         sigma = self.gust.sigma
 
         def body(carry, inp):
-            x, w, buf, nint = carry
+            x, w, buf, nint, env = carry
             pr0, vr0, pr1, vr1, xi_g, xi_m = inp
             a_ff = (vr1 - vr0) / h
             if self.ideal_tracking:
@@ -269,15 +271,20 @@ class CPSPlant(WrappedPlant):
                 [x_new[..., 0] + self.mocap.noise_std * xi_m, x_new[..., 1]], -1
             )
             buf = mocap_push(buf, sample)
-            lab = jnp.concatenate([x_new[..., 0], x_new[..., 1]], axis=-1) if trace else None
-            return (x_new, w_new, buf, nint + inter.astype(dtype)), (sample, lab)
+            lab_true = jnp.concatenate([x_new[..., 0], x_new[..., 1]], axis=-1)
+            lab = lab_true if trace else None
+            # the true state in the space frame: the quadrotor (emulated) or the reference
+            now = jnp.where(mask[:, None], lab_true, jnp.concatenate([pr1, vr1], axis=-1))
+            env = envelope_merge(env, envelope_of(self._to_space(now)))
+            return (x_new, w_new, buf, nint + inter.astype(dtype), env), (sample, lab)
 
         xi = jax.random.normal(k_lab, (2, S, A, 3), dtype)  # gust and capture noise
         # the reference at every lab sample, vectorized outside the loop: (S + 1, A, 3)
         taus = (jnp.arange(S + 1, dtype=dtype) * h)[:, None, None]
         pr, vr = hermite_reference(P0, V0, P1, V1, T, taus)
-        carry0 = (state.quad, state.gust, state.buf, jnp.zeros((A,), dtype))
-        (quad, gust, buf, nint), (samples, lab_traj) = jax.lax.scan(
+        env0 = envelope_of(self.true_state(state))
+        carry0 = (state.quad, state.gust, state.buf, jnp.zeros((A,), dtype), env0)
+        (quad, gust, buf, nint, env), (samples, lab_traj) = jax.lax.scan(
             body, carry0, (pr[:-1], vr[:-1], pr[1:], vr[1:], xi[0], xi[1])
         )
         # the step's captures (S, A, 6), oldest first, prepended newest-first to the history
@@ -286,6 +293,7 @@ class CPSPlant(WrappedPlant):
         meas = self._to_space(self._measure(hist, self.feedback_window, h))
         if self.coupling == "state_feedback":
             inner1 = self.inner.with_true_state(inner1, jnp.where(mask[:, None], meas, s1))
+        env = envelope_merge(env, envelope_of(self.inner.true_state(inner1)))
         new = CPSState(
             inner=inner1,
             quad=quad,
@@ -294,8 +302,24 @@ class CPSPlant(WrappedPlant):
             hist=hist,
             meas=meas,
             filter_frac=nint / S,
+            env=env,
         )
         return new, lab_traj
+
+    def envelope(self, prev: CPSState, thrust, state: CPSState) -> Envelope:
+        """state_feedback: extremes over every lab substep of the emulated quadrotors (scaled
+        to the Hill frame; simulated deputies: the inner plant's substeps) and the tick ends;
+        observation coupling: the inner plant's (the lab only forms the measurement)."""
+        inner = self.inner.envelope(prev.inner, thrust, state.inner)
+        if self.coupling == "observation":
+            return inner
+        env = state.env
+        mask = self._mask(env.min_chief.shape[0])
+        return Envelope(
+            min_sep=env.min_sep,
+            min_chief=jnp.where(mask, env.min_chief, jnp.minimum(env.min_chief, inner.min_chief)),
+            max_speed=jnp.where(mask, env.max_speed, jnp.maximum(env.max_speed, inner.max_speed)),
+        )
 
     def observe(self, state: CPSState) -> jax.Array:
         """Measured (scaled back) state for emulated deputies, the inner observation otherwise."""

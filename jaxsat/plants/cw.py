@@ -9,11 +9,14 @@ import numpy as np
 from jaxsat.constants import DEPUTY_MASS, DT, N_DEFAULT
 from jaxsat.dynamics.cw import cw_discretize
 from jaxsat.params import config, require_x64
-from jaxsat.plants.base import Plant, PlantState
+from jaxsat.plants.base import Envelope, Plant, PlantState, envelope_merge, envelope_of
 from jaxsat.validation import check_positive
 
+#: samples per tick of the exact ZOH solution that ``envelope`` takes (dt / 10 apart)
+ENVELOPE_SAMPLES = 10
 
-@config(static=("dt", "dtype"), derived_static=("phi", "gamma"))
+
+@config(static=("dt", "dtype"), derived_static=("phi", "gamma", "sub"))
 class CWPlant(Plant):
     """Linear CW plant: rel_{k+1} = Phi(dt) rel_k + Gamma(dt) u_k (exact ZOH, SPEC section 3).
 
@@ -40,6 +43,10 @@ class CWPlant(Plant):
         phi, gamma = cw_discretize(self.n, self.dt, self.mass)
         self._derive("phi", tuple(map(tuple, phi.tolist())))  # hashable: static aux data
         self._derive("gamma", tuple(map(tuple, gamma.tolist())))
+        k = ENVELOPE_SAMPLES
+        sub = [cw_discretize(self.n, self.dt * i / k, self.mass) for i in range(1, k)]
+        rows = lambda m: tuple(map(tuple, m.tolist()))  # noqa: E731  hashable aux data
+        self._derive("sub", tuple((rows(p), rows(g)) for p, g in sub))
 
     @property
     def matrices(self):
@@ -60,6 +67,17 @@ class CWPlant(Plant):
         thrust = jnp.asarray(thrust, self.dtype)
         rel = state.rel @ Phi.T + thrust @ Gamma.T
         return PlantState(rel=rel, t=state.t + jnp.asarray(self.dt, self.dtype))
+
+    def envelope(self, prev, thrust, state) -> Envelope:
+        """Extremes over the exact ZOH solution sampled every dt / 10 (ends included)."""
+        phis = jnp.asarray(np.asarray([p for p, _ in self.sub]), self.dtype)  # (k-1, 6, 6)
+        gams = jnp.asarray(np.asarray([g for _, g in self.sub]), self.dtype)  # (k-1, 6, 3)
+        thrust = jnp.asarray(thrust, self.dtype)
+        mids = jnp.einsum("kij,aj->kai", phis, prev.rel) + jnp.einsum("kij,aj->kai", gams, thrust)
+        env = envelope_merge(envelope_of(prev.rel), envelope_of(state.rel))
+        for i in range(mids.shape[0]):
+            env = envelope_merge(env, envelope_of(mids[i]))
+        return env
 
     def true_state(self, state) -> jax.Array:
         return state.rel

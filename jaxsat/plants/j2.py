@@ -25,7 +25,7 @@ from jaxsat.dynamics.orbit import (
     j2_relative_substeps,
 )
 from jaxsat.params import config, require_x64
-from jaxsat.plants.base import Plant
+from jaxsat.plants.base import Envelope, Plant, envelope_merge, envelope_of
 from jaxsat.plants.timing import Timing, timed_tick
 from jaxsat.validation import check_positive, check_range
 
@@ -77,7 +77,8 @@ class ChiefOrbit:
 @struct.dataclass
 class J2State:
     """J2 plant state: chief ECI (6,), deputy ECI offsets (A, 6), held Hill thrust (A, 3) N,
-    elapsed time (), last tick's duration () s and applied delta-v (A,) m/s; all float64."""
+    elapsed time (), last tick's duration () s and applied delta-v (A,) m/s; all float64;
+    env: the true states' extremes over the last tick's RK4 substeps (``envelope``)."""
 
     chief: jax.Array
     d_eci: jax.Array
@@ -85,6 +86,7 @@ class J2State:
     t: jax.Array
     last_dt: jax.Array
     last_dv: jax.Array
+    env: Envelope
 
 
 @config
@@ -137,28 +139,29 @@ class J2Plant(Plant):
             t=zero,
             last_dt=zero,
             last_dv=jnp.zeros(rel0.shape[:-1], jnp.float64),
+            env=envelope_of(rel0),
         )
 
     def advance(self, state: J2State, thrust, h, nsteps: int) -> J2State:
-        """Propagate nsteps RK4 substeps of h s under constant Hill thrust (A, 3) N (no timing)."""
-        chief, d = j2_relative_substeps(
-            state.chief,
-            state.d_eci,
-            thrust,
-            h,
-            nsteps,
-            self.mass,
-            mu=self.mu,
-            r_e=self.r_e,
-            j2=self.j2,
-        )
-        return state.replace(chief=chief, d_eci=d, t=state.t + h * nsteps)
+        """Propagate nsteps RK4 substeps of h s under constant Hill thrust (A, 3) N (no timing);
+        state.env takes in the Hill state after every substep."""
+
+        def one(_, c):
+            chief, d, env = c
+            chief, d = j2_relative_substeps(
+                chief, d, thrust, h, 1, self.mass, mu=self.mu, r_e=self.r_e, j2=self.j2
+            )
+            return chief, d, envelope_merge(env, envelope_of(eci_rel_to_hill(chief, d)))
+
+        chief, d, env = jax.lax.fori_loop(0, nsteps, one, (state.chief, state.d_eci, state.env))
+        return state.replace(chief=chief, d_eci=d, t=state.t + h * nsteps, env=env)
 
     def step(self, state: J2State, thrust, key=None) -> J2State:
         """One policy tick under Hill thrust (A, 3) N; takes effect after the latency."""
         require_x64("J2Plant")
         thrust = jnp.asarray(thrust, jnp.float64)
         t0 = state.t
+        state = state.replace(env=envelope_of(self.true_state(state)))
         new, duration = timed_tick(self.timing, self.advance, state, state.u_held, thrust, key)
         lat = self.timing.latency
         dv = (
@@ -174,6 +177,10 @@ class J2Plant(Plant):
     def with_true_state(self, state: J2State, rel) -> J2State:
         """State with the deputies' Hill relative states replaced by rel (A, 6)."""
         return state.replace(d_eci=hill_to_eci_rel(state.chief, jnp.asarray(rel, jnp.float64)))
+
+    def envelope(self, prev: J2State, thrust, state: J2State) -> Envelope:
+        """Extremes over every RK4 substep of the last tick (its start included)."""
+        return state.env
 
     def last_duration(self, state: J2State) -> jax.Array:
         """Duration of the last tick, s (0 before the first)."""

@@ -19,6 +19,7 @@ import numpy as np
 from flax import struct
 
 from jaxsat.loop import ClosedLoop
+from jaxsat.plants.base import pairwise_min
 
 __all__ = ["WaypointTask", "task_from_arrays", "run_task", "pairwise_min"]
 
@@ -47,16 +48,6 @@ def task_from_arrays(start, waypoints, n_waypoints, timeout, acceptance, start_v
         acceptance=np.asarray(acceptance),
         n_waypoints=tuple(int(v) for v in np.asarray(n_waypoints)),
     )
-
-
-def pairwise_min(pos):
-    """Min agent-agent distance over pairs (A,3) -> () (inf for a single agent)."""
-    A = pos.shape[0]
-    if A < 2:
-        return jnp.asarray(jnp.inf, pos.dtype)
-    d = jnp.linalg.norm(pos[:, None] - pos[None], axis=-1)
-    d = jnp.where(jnp.eye(A, dtype=bool), jnp.inf, d)
-    return d.min()
 
 
 def _init(loop: ClosedLoop, task: WaypointTask, key):
@@ -100,7 +91,7 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
     idx = c["idx"] + advance.astype(jnp.int32)
     finished_now = running & (idx >= n_wp)
     t2 = si.t.astype(f)
-    speed = jnp.linalg.norm(si.true[:, 3:], axis=-1)
+    env = si.envelope  # extremes over the plant's substeps, tick ends included
     nc = {
         "ls": ls,
         "idx": idx,
@@ -111,9 +102,9 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
         "distance": c["distance"]
         + run_f * jnp.linalg.norm(si.true[:, :3] - si.true_prev[:, :3], axis=-1),
         "delta_v": c["delta_v"] + run_f * si.delta_v,
-        "max_speed": jnp.maximum(c["max_speed"], jnp.max(jnp.where(running, speed, 0))),
-        "min_sep": jnp.minimum(c["min_sep"], pairwise_min(si.true[:, :3])),
-        "min_chief": jnp.minimum(c["min_chief"], jnp.linalg.norm(si.true[:, :3], axis=-1).min()),
+        "max_speed": jnp.maximum(c["max_speed"], jnp.max(jnp.where(running, env.max_speed, 0))),
+        "min_sep": jnp.minimum(c["min_sep"], env.min_sep),
+        "min_chief": jnp.minimum(c["min_chief"], env.min_chief.min()),
         "rta_active": c["rta_active"] + run_f * si.rta_active,
         "intervention": c["intervention"] + run_f * si.intervention,
         "agent_steps": c["agent_steps"] + run_f,
