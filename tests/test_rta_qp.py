@@ -203,3 +203,44 @@ def test_grad_finite_at_degenerate_inputs():
     grads = jax.grad(fun, argnums=(0, 1, 2, 3))(G, h, a, 1e6)
     for gr in grads:
         assert np.all(np.isfinite(np.asarray(gr)))
+
+
+def test_zero_rows_are_dropped_exactly():
+    """Two coincident agents give a collision row G = 0 with h > 0 (a constant of F): the
+    minimiser matches the reference (which drops the row) to 1e-12 at every gamma and h."""
+    rng = np.random.default_rng(5)
+    for gamma in (1e2, 1e6, 1e8):
+        for h0 in (1.0, 1e3):
+            G = np.concatenate([np.zeros((1, 3)), rng.normal(size=(3, 3))])
+            h = np.concatenate([[h0], rng.normal(size=3)])
+            a = rng.normal(size=3)
+            ref = quadprog_reference(G, h, a, gamma)
+            u = np.asarray(solve_relaxed_qp(jnp.asarray(G), jnp.asarray(h), jnp.asarray(a), gamma))
+            assert np.max(np.abs(u - ref)) < 1e-12, (gamma, h0, u - ref)
+            ub = np.asarray(solve_relaxed_qp(G, h, a, gamma, box=1.0, early_exit=True))
+            refb = quadprog_reference(
+                np.concatenate([G, np.eye(3), -np.eye(3)]),
+                np.concatenate([h, -np.ones(6)]),
+                a,
+                gamma,
+            )
+            assert np.max(np.abs(ub - refb)) < 1e-12, (gamma, h0, ub - refb)
+
+
+def test_coincident_agents_filter_is_exact():
+    """The filter with two coincident deputies: every QP agrees with the reference."""
+    from jaxsat.rta import RTAFilter
+    from jaxsat.rta.barriers import rta_rows
+
+    rel = jnp.array([[100.0, 0, 0, 1.0, 0, 0], [100.0, 0, 0, -0.5, 0.2, 0]])
+    acc = jnp.zeros((2, 3))
+    nominal = jnp.array([[0.3, -0.2, 0.1], [-0.4, 0.5, 0.0]])
+    p = RTAParams.pure()
+    u, info = RTAFilter(p)(rel, acc, nominal, N_DEFAULT)
+    others = jnp.concatenate([rel, jnp.zeros((1, 6))])
+    oacc = jnp.concatenate([acc, jnp.zeros((1, 3))])
+    for i in range(2):
+        valid = jnp.array([j != i for j in range(3)])
+        G, h = rta_rows(rel[i], others, oacc, acc[i], N_DEFAULT, p, valid=valid, include_box=True)
+        ref = quadprog_reference(np.asarray(G), np.asarray(h), np.asarray(nominal[i]), p.gamma3)
+        assert np.max(np.abs(np.asarray(u[i]) - np.clip(ref, -1, 1))) < 1e-12

@@ -183,8 +183,13 @@ def _newton_iterations(G, h, u_nom, gamma, *, box, u0, iters, early_exit):
 
 
 def _prepare(G, h, u_nom, gamma, box):
+    """Common dtype; a zero row (G_k = 0) is dropped: its h_k becomes inert (-1). Such a row
+    adds the constant gamma max(0, h_k)^2 to F (same minimiser) but, with h_k > 0, its
+    gamma-sized residual would enter the reflections and cost accuracy (two coincident agents
+    give G = 0 with h > 0)."""
     dtype = jnp.result_type(G, h, u_nom, gamma, jnp.float32 if box is None else box)
     G, h, u_nom, gamma = (jnp.asarray(x, dtype) for x in (G, h, u_nom, gamma))
+    h = jnp.where(jnp.any(G != 0, axis=-1), h, jnp.minimum(h, -1.0))
     if box is not None:
         box = jnp.broadcast_to(jnp.asarray(box, dtype), (3,))
     return G, h, u_nom, gamma, box
@@ -203,7 +208,8 @@ def solve_relaxed_qp(
 ):
     """Exact minimiser of |u - u_nom|^2 + gamma |phi|^2 s.t. G u - h >= phi -> u (3,).
 
-    G (k,3), h (k,) rows of G u >= h (k >= 1; a row G_k = 0, h_k < 0 is inert padding);
+    G (k,3), h (k,) rows of G u >= h (k >= 1; a row G_k = 0 is dropped: inert padding when
+    h_k < 0, and a constant of the objective otherwise);
     u_nom (3,); gamma () > 0. box: optional per-axis bound () or (3,) > 0, equivalent to the
     six extra rows +-u_i >= -box_i. u0 (3,): warm start (default u_nom). iters (static): the
     Newton iteration count -- fixed work; with early_exit=True it is a cap and the loop stops
