@@ -46,7 +46,7 @@ __all__ = [
 INERT_H = -1.0  # h of a padding row (G = 0): never active
 
 
-@config(static=("roundabout", "discrete_speed"))
+@config(static=("roundabout", "discrete_speed", "robust_mode", "speed_passes"))
 class RTAParams:
     """RTA filter parameters (SI). Defaults: SPEC section 5 / the paper's Table (r_c .. f_c).
 
@@ -57,6 +57,15 @@ class RTAParams:
     second pass with the discrete-time speed row. roundabout=False, discrete_speed=False is the
     paper's pure filter. active_tol (N): |u - u_nom| above it counts as an intervention.
     Data: every number; static: roundabout and discrete_speed (they add or drop a pass).
+
+    Robust filter (``robust_mode=True``, ``RTAParams.robust()``; ``jaxsat.rta.robust``): latency,
+    jitter s (the plant's timing: the filter predicts the state at actuation under the held
+    action and guards the whole held interval of up to dt + jitter s); brake_frac: the share of
+    f_c / m the recoverable-set (braking) barrier may count on per agent; g_b 1/s its gain;
+    d_max m/s^2 the bound on what the filter's CW model does not see (it tightens every row);
+    r_margin m, v_margin m/s added to r_c and taken off v_c; speed_passes (static): QP passes
+    of the held-interval speed ball, each re-linearised at the last pass's action. The robust
+    filter ignores g0, g1, g2 and discrete_speed.
     """
 
     r_c: float = R_C
@@ -74,6 +83,16 @@ class RTAParams:
     bias_range: float = 2.0
     discrete_speed: bool = True
     active_tol: float = 1e-6
+    robust_mode: bool = False
+    latency: float = 0.0
+    jitter: float = 0.0
+    brake_frac: float = 0.9
+    g_b: float = 0.5
+    t_react: float = 0.0
+    d_max: float = 0.0
+    r_margin: float = 0.0
+    v_margin: float = 0.0
+    speed_passes: int = 3
 
     def __post_init__(self):
         o = "RTAParams"
@@ -83,7 +102,18 @@ class RTAParams:
         check_positive(o, "beta", self.beta, allow_zero=True)
         check_range(o, "bias_range", self.bias_range, 1.0, 100.0)
         check_range(o, "active_tol", self.active_tol, 0.0, 1.0)
-        for name in ("roundabout", "discrete_speed"):
+        check_range(o, "latency", self.latency, 0.0, self.dt)
+        check_range(o, "jitter", self.jitter, 0.0, self.dt, closed=(True, False))
+        check_range(o, "brake_frac", self.brake_frac, 0.0, 1.0, closed=(False, True))
+        check_positive(o, "g_b", self.g_b)
+        check_range(o, "t_react", self.t_react, 0.0, 10.0)
+        check_range(o, "d_max", self.d_max, 0.0, 0.5 * self.brake_frac * self.f_c / self.mass)
+        check_range(o, "r_margin", self.r_margin, 0.0, self.r_c)
+        check_range(o, "v_margin", self.v_margin, 0.0, self.v_c, closed=(True, False))
+        sp = self.speed_passes
+        if not (isinstance(sp, int) and not isinstance(sp, bool) and 1 <= sp <= 10):
+            raise ValueError(f"{o}.speed_passes must be an int in [1, 10], got {sp!r}")
+        for name in ("roundabout", "discrete_speed", "robust_mode"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{o}.{name} must be a bool, got {getattr(self, name)!r}")
         if not math.isfinite(self.g0 * self.g1):
@@ -93,6 +123,26 @@ class RTAParams:
     def pure(cls, **kw) -> RTAParams:
         """The paper's filter: no roundabout bias, no discrete-time speed pass."""
         return cls(roundabout=False, discrete_speed=False, **kw)
+
+    @classmethod
+    def robust(cls, **kw) -> RTAParams:
+        """The robust filter (docs/rta.md): latency-aware sampled-data rows over the held
+        interval, the recoverable (braking) set as the collision safe set, margins for model
+        error. Defaults: the SIM timing (latency 0.1 s, jitter 0.1 s) and the CW/J2 model-error
+        bound d_max = 5e-3 m/s^2; ``robust_for(plant)`` fills them in from a plant."""
+        base = dict(
+            robust_mode=True,
+            discrete_speed=False,
+            latency=0.1,
+            jitter=0.1,
+            d_max=5e-3,
+            r_margin=0.25,
+            brake_frac=0.95,
+            t_react=1.1,
+            v_margin=1e-3,
+        )
+        base.update(kw)
+        return cls(**base)
 
 
 def num_rows(n_obstacles: int, include_box: bool = False) -> int:

@@ -35,6 +35,7 @@ from jaxsat.rta.barriers import (
     rta_rows,
 )
 from jaxsat.rta.qp import DEFAULT_ITERS, qp_residual, solve_relaxed_qp
+from jaxsat.rta.robust import predict, robust_rows
 
 __all__ = ["RTAFilter", "RTAInfo"]
 
@@ -92,9 +93,15 @@ class RTAFilter:
             if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 100):
                 raise ValueError(f"RTAFilter.{name} must be an int in [1, 100], got {v!r}")
 
-    def __call__(self, rel, acc, nominal, n):
-        """(rel (A,6) Hill states, acc (A,3) measured m/s^2, nominal (A,3) N, n rad/s)
-        -> (thrust (A,3) N in the actuator box, RTAInfo)."""
+    @property
+    def latency_aware(self) -> bool:
+        """True for the robust filter: the closed loop passes the held thrust (``held=``)."""
+        return self.params.robust_mode
+
+    def __call__(self, rel, acc, nominal, n, held=None):
+        """(rel (A,6) Hill states, acc (A,3) measured m/s^2, nominal (A,3) N, n rad/s,
+        held (A,3) N the thrust the plant still holds until the new one takes effect
+        (robust filter; None: zero)) -> (thrust (A,3) N in the actuator box, RTAInfo)."""
         require_x64("RTAFilter")
         p = self.params
         rel = jnp.asarray(rel, jnp.float64)
@@ -123,6 +130,11 @@ class RTAFilter:
         brake = jnp.clip(-p.mass * rel[:, 3:] / p.dt, -p.f_c, p.f_c)
         a_nom = jnp.where(fault[:, None], brake, nominal)
 
+        if p.robust_mode:  # every row at the predicted states at actuation
+            held = jnp.zeros_like(nominal) if held is None else jnp.asarray(held, jnp.float64)
+            held = jnp.where(_all_finite(held)[:, None], jnp.clip(held, -p.f_c, p.f_c), 0.0)
+            rel = predict(rel, held, n, p)
+            others = jnp.concatenate([rel, jnp.zeros((1, 6), rel.dtype)])
         u, G, h, res = jax.vmap(self._one, in_axes=(0, None, 0, 0, 0, None))(
             rel, (others, others_acc), acc, a_nom, valid, n
         )
@@ -155,6 +167,8 @@ class RTAFilter:
         a = a_nom
         if p.roundabout:
             a = a + roundabout_bias(own, others, p, valid)
+        if p.robust_mode:
+            return self._one_robust(own, obstacles, own_acc, a, valid, n)
         G, h = rta_rows(own, others, others_acc, own_acc, n, p, valid=valid)
         u = solve_relaxed_qp(
             G, h, a, p.gamma3, box=p.f_c, iters=self.qp_iters, early_exit=self.early_exit
@@ -171,6 +185,32 @@ class RTAFilter:
                 box=p.f_c,
                 u0=u,
                 iters=self.qp_iters_second,
+                early_exit=self.early_exit,
+            )
+        res = qp_residual(G, h, a, p.gamma3, u, box=p.f_c)
+        return u, G, h, res
+
+    def _one_robust(self, own, obstacles, own_acc, a, valid, n):
+        """The robust filter's passes (jaxsat.rta.robust): the held-interval speed ball
+        linearised at the biased nominal, then re-linearised at each pass's solution."""
+        others, others_acc = obstacles
+        p = self.params
+        is_chief = jnp.arange(others.shape[0]) == others.shape[0] - 1
+        f = cw_drift(own, n)
+        u = a
+        for k in range(p.speed_passes):
+            a_l = f + jnp.clip(u, -p.f_c, p.f_c) / p.mass
+            G, h = robust_rows(
+                own, others, others_acc, own_acc, n, p, valid=valid, is_chief=is_chief, a_l=a_l
+            )
+            u = solve_relaxed_qp(
+                G,
+                h,
+                a,
+                p.gamma3,
+                box=p.f_c,
+                u0=None if k == 0 else u,
+                iters=self.qp_iters if k == 0 else self.qp_iters_second,
                 early_exit=self.early_exit,
             )
         res = qp_residual(G, h, a, p.gamma3, u, box=p.f_c)
