@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
+from jaxsat.rta.barriers import RTA_PRESETS
 
 EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
 
@@ -110,7 +111,7 @@ def interaction_check(per_agent: dict) -> str:
 def cmd_run(args) -> int:
     import jaxsat
     from jaxsat.baseline import run_baseline
-    from jaxsat.experiment import run_scenario, summarize
+    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
     from jaxsat.report.figures import plot_run
     from jaxsat.report.tables import format_experiment_table
     from jaxsat.scenarios import experiment
@@ -143,11 +144,15 @@ def cmd_run(args) -> int:
         sc = experiment(e, p)
         runs = 1 if p == "cw" else args.runs  # the CW plant is deterministic
         t0 = time.perf_counter()
-        res = run_scenario(sc, policy, runs=runs, seed=args.seed)
+        plant = make_plant(sc)
+        rta = make_filter(sc, args.rta, plant)
+        res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
         results[e][p] = summarize(res)
         per_agent[(e, p)] = res
         if not args.no_figures:
-            fig = run_scenario(sc, policy, runs=1, seed=args.seed, trajectory=True)
+            fig = run_scenario(
+                sc, policy, runs=1, seed=args.seed, plant=plant, rta=rta, trajectory=True
+            )
             plot_run(
                 fig,
                 sc,
@@ -203,19 +208,23 @@ def cmd_baseline(args) -> int:
 
 def cmd_scenario(args) -> int:
     import jaxsat
-    from jaxsat.experiment import run_scenario, summarize
+    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
     from jaxsat.report.figures import plot_run
     from jaxsat.scenarios import load_scenario
 
     sc = load_scenario(args.file)
     policy = jaxsat.load_policy(args.policy)
+    plant = make_plant(sc)
+    rta = make_filter(sc, args.rta, plant)
     t0 = time.perf_counter()
-    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed))
+    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed, plant=plant, rta=rta))
     for k_, v in res.items():
         print(f"{k_:>28}: {v}")
     print(f"({args.runs} runs in {time.perf_counter() - t0:.1f} s)")
     if args.figure:
-        fig = run_scenario(sc, policy, runs=1, seed=args.seed, trajectory=True)
+        fig = run_scenario(
+            sc, policy, runs=1, seed=args.seed, plant=plant, rta=rta, trajectory=True
+        )
         print("wrote", plot_run(fig, sc, args.figure, title=f"{sc.name} ({sc.plant})"))
     if args.json:
         _write_json(args.json, res)
@@ -262,6 +271,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = ap.add_subparsers(dest="command")
 
+    def rta_flag(p):
+        p.add_argument(
+            "--rta",
+            choices=RTA_PRESETS,
+            default="default",
+            help="RTA filter preset where the RTA is on: pure (the paper's), default, robust "
+            "(latency-aware, recoverable set, margins; docs/rta.md)",
+        )
+
     def common(p):
         p.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
         p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
@@ -282,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--plants", nargs="+", choices=PLANT_NAMES, default=list(PLANT_NAMES))
     r.add_argument("--out", default="results", help="output directory (default results/)")
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    rta_flag(r)
     r.set_defaults(fn=cmd_run)
 
     b = sub.add_parser("baseline", help="training baseline: fresh random training episodes")
@@ -294,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file")
     s.add_argument("--runs", type=_positive_int("--runs"), default=8)
     s.add_argument("--figure", default=None, metavar="PNG")
+    rta_flag(s)
     s.set_defaults(fn=cmd_scenario)
 
     w = sub.add_parser("sweep", help="Monte Carlo factor sweep from a TOML/YAML/JSON design")
@@ -309,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="target runs per chunk, the unit of progress and of writing (default 2048)",
     )
     add_ray_options(w)
+    rta_flag(w)
     w.set_defaults(fn=cmd_sweep)
 
     q = sub.add_parser(

@@ -29,6 +29,8 @@ __all__ = [
     "RunConfig",
     "make_plant",
     "make_filter",
+    "rta_params",
+    "plant_timing",
     "scenario_task",
     "controller_for",
     "run_scenario",
@@ -62,13 +64,53 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
     )
 
 
-def make_filter(scenario: Scenario, **params):
-    """The RTA filter of the scenario (None when its RTA is off)."""
+#: Bound on the accelerations the robust filter's CW model does not see on the CW and SIM
+#: plants, m/s^2: the change of the CW drift over one held interval (2n |a| tau + 3n^2 |v|
+#: tau <= 4.3e-3 at |a| <= sqrt(3) m/s^2, tau = 1.1 s) plus J2 and nonlinear-CW terms
+#: (< 1e-5 within 1.5 km); docs/rta.md.
+D_MAX_SPACE = 5e-3
+#: The emulated lab's share (CPS plant, state feedback), m/s^2: docs/rta.md.
+D_MAX_LAB = 0.0
+
+
+def plant_timing(plant) -> tuple[float, float, float]:
+    """(period, latency, jitter) s of a plant's control timing (the first ``timing`` along
+    its ``inner`` chain; a plant without one is synchronous: (dt, 0, 0))."""
+    p = plant
+    while p is not None:
+        t = getattr(p, "timing", None)
+        if t is not None:
+            return float(t.period), float(t.latency), float(t.jitter)
+        p = getattr(p, "inner", None)
+    return float(plant.dt), 0.0, 0.0
+
+
+def rta_params(plant, preset: str = "default", **params):
+    """RTAParams of a preset (``pure``, ``default``, ``robust``) for a plant: the robust one
+    takes the plant's period, latency and jitter and its model-error bound d_max (unless
+    given in params); the others ignore the plant."""
+    from jaxsat.plants.cps import CPSPlant
+    from jaxsat.rta import RTAParams
+
+    if preset == "robust" and plant is not None:
+        dt, latency, jitter = plant_timing(plant)
+        lab = isinstance(plant, CPSPlant) and plant.coupling == "state_feedback"
+        auto = dict(dt=dt, latency=latency, jitter=jitter)
+        auto["d_max"] = D_MAX_SPACE + (D_MAX_LAB if lab else 0.0)
+        params = {**auto, **params}
+    return RTAParams.preset(preset, **params)
+
+
+def make_filter(scenario: Scenario, preset: str = "default", plant=None, **params):
+    """The RTA filter of the scenario (None when its RTA is off): the preset's parameters
+    (``rta_params``; the robust one fitted to `plant`, default the scenario's)."""
     if not scenario.rta:
         return None
-    from jaxsat.rta import RTAFilter, RTAParams
+    from jaxsat.rta import RTAFilter
 
-    return RTAFilter(RTAParams(**params))
+    if preset == "robust" and plant is None:
+        plant = make_plant(scenario)
+    return RTAFilter(rta_params(plant, preset, **params))
 
 
 def controller_for(policy, plant, config: Controller | None = None) -> Controller:
@@ -170,12 +212,15 @@ def run_scenario(
 
 
 def summarize(result: dict[str, Any], names=METRICS) -> dict[str, float | None]:
-    """Means and SDs over runs: {name: mean, name_sd: sd, 'runs': R}; non-finite -> None."""
+    """Means, SDs and extremes over runs: {name: mean, name_sd, name_min, name_max, 'runs':
+    R}; non-finite -> None."""
     out: dict[str, float | None] = {}
     for k in names:
         v = np.asarray(result[k], np.float64)
         finite = bool(np.all(np.isfinite(v)))
         out[k] = float(np.mean(v)) if finite else None
         out[f"{k}_sd"] = float(np.std(v)) if finite else None
+        out[f"{k}_min"] = float(np.min(v)) if finite else None
+        out[f"{k}_max"] = float(np.max(v)) if finite else None
     out["runs"] = int(np.asarray(result[names[0]]).shape[0])
     return out

@@ -5,11 +5,12 @@ rta_rows(own, others, others_acc, own_acc, n, params) -> (G, h)   constraint row
 RTAFilter(params)(rel, acc, nominal, n) -> (thrust, RTAInfo)     all deputies at once
 """
 
-from jaxsat.rta.barriers import RTAParams, roundabout_bias, rta_rows
+from jaxsat.rta.barriers import RTA_PRESETS, RTAParams, roundabout_bias, rta_rows
 from jaxsat.rta.filter import RTAFilter, RTAInfo
 from jaxsat.rta.qp import piece_solve, qp_objective, qp_residual, solve_relaxed_qp
 
 __all__ = [
+    "RTA_PRESETS",
     "RTAFilter",
     "RTAInfo",
     "RTAParams",

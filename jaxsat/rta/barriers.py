@@ -32,6 +32,7 @@ from jaxsat.validation import check_positive, check_range
 
 __all__ = [
     "RTAParams",
+    "RTA_PRESETS",
     "INERT_H",
     "accel_row",
     "box_rows",
@@ -44,6 +45,7 @@ __all__ = [
 ]
 
 INERT_H = -1.0  # h of a padding row (G = 0): never active
+RTA_PRESETS = ("pure", "default", "robust")  # RTAParams.preset(name): the paper's, ours, robust
 
 
 @config(static=("roundabout", "discrete_speed", "robust_mode", "speed_passes"))
@@ -125,11 +127,19 @@ class RTAParams:
         return cls(roundabout=False, discrete_speed=False, **kw)
 
     @classmethod
+    def preset(cls, name: str, **kw) -> RTAParams:
+        """RTAParams.pure(**kw), RTAParams(**kw) or RTAParams.robust(**kw) by name."""
+        if name not in RTA_PRESETS:
+            raise ValueError(f"RTA preset must be one of {', '.join(RTA_PRESETS)}, got {name!r}")
+        return {"pure": cls.pure, "default": cls, "robust": cls.robust}[name](**kw)
+
+    @classmethod
     def robust(cls, **kw) -> RTAParams:
         """The robust filter (docs/rta.md): latency-aware sampled-data rows over the held
         interval, the recoverable (braking) set as the collision safe set, margins for model
         error. Defaults: the SIM timing (latency 0.1 s, jitter 0.1 s) and the CW/J2 model-error
-        bound d_max = 5e-3 m/s^2; ``robust_for(plant)`` fills them in from a plant."""
+        bound d_max = 5e-3 m/s^2; ``jaxsat.experiment.rta_params(plant, "robust")`` fills them in
+        from a plant (its timing and model-error bound)."""
         base = dict(
             robust_mode=True,
             discrete_speed=False,

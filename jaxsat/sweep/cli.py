@@ -46,7 +46,8 @@ def main(args) -> int:
 
     design = load_design(args.config)
     out = Path(args.out) if args.out else _default_out(design)
-    groups = plan(design)
+    preset = getattr(args, "rta", "default")
+    groups = plan(design, rta_preset=preset)
     policy = jaxsat.load_policy(args.policy)
     executor = make_executor(args)
     print(
@@ -65,6 +66,7 @@ def main(args) -> int:
             policy_id=_policy_fingerprint(args.policy),
             max_chunks=getattr(args, "max_chunks", None),
             executor=executor,
+            rta_preset=preset,
         )
     except KeyboardInterrupt:
         if sys.stderr.isatty():

@@ -23,7 +23,7 @@ from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.j2 import ChiefOrbit, J2Plant
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.plants.timing import Timing
-from jaxsat.rta.barriers import RTAParams
+from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
 from jaxsat.scenarios import EXPERIMENTS
 
 __all__ = ["Factor", "FACTORS", "ROLES", "find_path", "plant_path", "factor_table_markdown"]
@@ -76,6 +76,15 @@ _SCENARIO = (
     ),
     Factor("plant", "choice", "scenario", "structure", "plant preset", PLANT_NAMES),
     Factor("rta", "bool", "scenario", "structure", "RTA filter on/off"),
+    Factor(
+        "rta_preset",
+        "choice",
+        "rta",
+        "structure",
+        "RTAParams.preset: pure / default / robust",
+        RTA_PRESETS,
+        "preset",
+    ),
     Factor("waypoint_timeout", "float", "scenario", "data", "s per waypoint task"),
     Factor("waypoint_scale", "float", "geometry", "data", "factor on every waypoint"),
     Factor("start_offset_x", "float", "geometry", "data", "added to every start x, m"),

@@ -118,14 +118,22 @@ def _plant(scen: Scenario, live: dict):
         raise _wrap(list(live), e, live) from None
 
 
-def _filter(live: dict):
-    from jaxsat.rta import RTAFilter, RTAParams
+def _filter(live: dict, plant, preset: str):
+    """The run's filter: the preset (factor ``rta_preset``, else the sweep's) with the RTA
+    factors' values; the robust preset is fitted to the run's plant (``rta_params``)."""
+    from jaxsat.experiment import rta_params
+    from jaxsat.rta import RTAFilter
 
-    kw = {FACTORS[k].attr: v for k, v in live.items() if FACTORS[k].target == "rta"}
+    kw = {
+        FACTORS[k].attr: v
+        for k, v in live.items()
+        if FACTORS[k].target == "rta" and k != "rta_preset"
+    }
+    preset = live.get("rta_preset", preset)
     try:
-        return RTAFilter(RTAParams(**kw))
+        return RTAFilter(rta_params(plant, preset, **kw))
     except ValueError as e:
-        raise _wrap(list(kw), e, live) from None
+        raise _wrap(list(kw) + ["rta_preset"], e, live) from None
 
 
 _PLANT_TARGETS = ("plant",)
@@ -134,8 +142,9 @@ _PLANT_TARGETS = ("plant",)
 class _Objects:
     """The validated objects of a design's points, each built once per distinct value set."""
 
-    def __init__(self, design: SweepDesign):
+    def __init__(self, design: SweepDesign, rta_preset: str = "default"):
         self.design = design
+        self.rta_preset = rta_preset
         self.cache: dict[tuple, Any] = {}
 
     def _get(self, key, make):
@@ -170,21 +179,24 @@ class _Objects:
         plant = self._get(pkey, lambda: _plant(scen, plant_vals))
         filt = None
         if rta_on:
-            rkey = ("rta",) + self._pick(live, ("rta",))
-            filt = self._get(rkey, lambda: _filter(live))
+            rkey = ("rta",) + self._pick(live, ("rta",)) + pkey  # robust: fitted to the plant
+            filt = self._get(rkey, lambda: _filter(live, plant, self.rta_preset))
         task = self._get(("task",) + skey[1:], lambda: scenario_task(scen))
         return (exp, kind, rta_on), scen, (plant, filt, task)
 
 
-def plan(design: SweepDesign, points: dict | None = None) -> list[Group]:
+def plan(
+    design: SweepDesign, points: dict | None = None, *, rta_preset: str = "default"
+) -> list[Group]:
     """Validate every design point and group the runs into programs (in run-id order).
 
     points: explicit design points {factor: values (n_points,)} in place of the design's own
-    expansion (the rare-event engine's samples); the design's factor names and n_points."""
+    expansion (the rare-event engine's samples); the design's factor names and n_points.
+    rta_preset: the filter preset of runs whose design point sets no ``rta_preset``."""
     pts = expand(design) if points is None else points
     names = design.factor_names
     R = design.replicates
-    objects = _Objects(design)
+    objects = _Objects(design, rta_preset)
     groups: dict[Any, dict] = {}
     for p in range(design.n_points):
         label, scen, obj = objects.point({k: pts[k][p] for k in names})

@@ -120,6 +120,7 @@ def run_sweep(
     log: Callable[[str], None] | None = None,
     executor=None,
     points: dict | None = None,
+    rta_preset: str = "default",
 ):
     """Run (or resume) a sweep; returns the results table (pyarrow.Table sorted by run_id).
 
@@ -128,6 +129,7 @@ def run_sweep(
     the blocks over (default: all of ``jax.devices()``; pass a one-device mesh to pin one).
     policy_id: recorded in the manifest; resuming with another policy is refused.
     max_chunks: stop after computing this many chunks (re-run to continue).
+    rta_preset: the RTA filter preset of runs whose design sets no ``rta_preset`` factor.
     config: controller constants (default: the policy's; a policy trained with another f_c,
     observation scale, mass or period than a plant preset of the design is refused before
     any compute).
@@ -142,7 +144,7 @@ def run_sweep(
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if executor is None:
         executor = LocalExecutor(batch_mesh() if mesh is None else mesh)
-    groups = plan(design, points)
+    groups = plan(design, points, rta_preset=rta_preset)
     # the policy against every plant preset the design uses, before any compute (plant
     # factors such as j2_mass are a deliberate model mismatch and are not refused)
     for kind in dict.fromkeys(g.key[1] for g in groups):
@@ -156,6 +158,7 @@ def run_sweep(
         "columns": columns,
         "chunk": int(chunk or design.chunk or DEFAULT_CHUNK),
         "design": design.to_dict(),
+        "rta_preset": rta_preset,
     }
     store = None
     done: set[int] = set()

@@ -73,8 +73,9 @@ class _Store:
         mp = self.manifest_path
         if mp.is_file():
             old = json.loads(mp.read_text())
-            for k in ("format", "fingerprint", "policy", "columns"):
-                if old.get(k) != self.manifest.get(k):
+            old.setdefault("rta_preset", "default")  # written before the --rta flag
+            for k in ("format", "fingerprint", "policy", "columns", "rta_preset"):
+                if old.get(k) != self.manifest.get(k, "default" if k == "rta_preset" else None):
                     raise ValueError(
                         f"sweep output {self.path} holds results of a different sweep "
                         f"({k} differs: {old.get(k)!r} vs {self.manifest.get(k)!r}); "
