@@ -69,8 +69,12 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
 #: tau <= 4.3e-3 at |a| <= sqrt(3) m/s^2, tau = 1.1 s) plus J2 and nonlinear-CW terms
 #: (< 1e-5 within 1.5 km); docs/rta.md.
 D_MAX_SPACE = 5e-3
-#: The emulated lab's share (CPS plant, state feedback), m/s^2: docs/rta.md.
-D_MAX_LAB = 0.0
+#: The emulated lab's share (CPS plant, state feedback): an acceleration bound, m/s^2, and a
+#: distance margin, m, for the state jumps the lab feeds back every tick (measured by
+#: ``scripts/cps_disturbance.py``: velocity jumps up to 3.2 m/s and position jumps of 2.9 m
+#: at the 99.9th percentile, gusts dominating; docs/rta.md, "CPS").
+D_MAX_LAB = 0.2
+R_MARGIN_LAB = 8.0
 
 
 def plant_timing(plant) -> tuple[float, float, float]:
@@ -97,6 +101,8 @@ def rta_params(plant, preset: str = "default", **params):
         lab = isinstance(plant, CPSPlant) and plant.coupling == "state_feedback"
         auto = dict(dt=dt, latency=latency, jitter=jitter)
         auto["d_max"] = D_MAX_SPACE + (D_MAX_LAB if lab else 0.0)
+        if lab:
+            auto["r_margin"] = R_MARGIN_LAB
         params = {**auto, **params}
     return RTAParams.preset(preset, **params)
 

@@ -106,6 +106,9 @@ _CONFIGS = (
     (QuadParams, "quad_"),
     (SafetyParams, "safety_"),
 )
+#: RTAParams fields that are not factors: the robust preset takes them from the run's plant
+#: (``jaxsat.experiment.rta_params``), and their names are the timing's factors
+_NOT_FACTORS = {RTAParams: ("latency", "jitter")}
 
 
 def _kind(default) -> str | None:
@@ -145,7 +148,7 @@ def _config_factors():
     for cls, prefix in _CONFIGS:
         for f in dataclasses.fields(cls):
             kind = _kind(f.default)
-            if kind is None:
+            if kind is None or f.name in _NOT_FACTORS.get(cls, ()):
                 continue
             target = "rta" if cls is RTAParams else "plant"
             role = _role(cls, f.name, f.default)
