@@ -71,10 +71,12 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
 D_MAX_SPACE = 5e-3
 #: The emulated lab's share (CPS plant, state feedback): an acceleration bound, m/s^2, and a
 #: distance margin, m, for the state jumps the lab feeds back every tick (measured by
-#: ``scripts/cps_disturbance.py``: velocity jumps up to 3.2 m/s and position jumps of 2.9 m
-#: at the 99.9th percentile, gusts dominating; docs/rta.md, "CPS").
+#: ``scripts/cps_disturbance.py``: at the 99.9th percentile velocity jumps of 3.2 m/s and
+#: position jumps of 2.9 m, gusts dominating). The margin covers one such jump's effect:
+#: 2.9 m + 3.2 m/s x 1.1 s held + 3.2^2 / (2 x 0.75 m/s^2) braking = 13.2 m -> 15 m
+#: (docs/rta.md, "CPS").
 D_MAX_LAB = 0.2
-R_MARGIN_LAB = 8.0
+R_MARGIN_LAB = 15.0
 
 
 def plant_timing(plant) -> tuple[float, float, float]:
