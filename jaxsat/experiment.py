@@ -36,6 +36,7 @@ __all__ = [
     "run_scenario",
     "summarize",
     "METRICS",
+    "REPORTED",
 ]
 
 #: Metric names of SPEC section 6 / issue 7 (per run; ``summarize`` adds means and SDs).
@@ -50,6 +51,10 @@ METRICS = (
     "rta_active_fraction",
     "mean_intervention",
 )
+
+#: What ``summarize`` reports: METRICS plus the peak speed at tick ends (``max_speed`` is the
+#: plant's between-tick envelope; on the CPS plant the tick-end state is the fed-back one).
+REPORTED = METRICS + ("max_speed_tick",)
 
 #: Controller-side constants shared by every plant (kept under its former name).
 RunConfig = Controller
@@ -219,7 +224,7 @@ def run_scenario(
     return out
 
 
-def summarize(result: dict[str, Any], names=METRICS) -> dict[str, float | None]:
+def summarize(result: dict[str, Any], names=REPORTED) -> dict[str, float | None]:
     """Means, SDs and extremes over runs: {name: mean, name_sd, name_min, name_max, 'runs':
     R}; non-finite -> None."""
     out: dict[str, float | None] = {}
