@@ -21,15 +21,22 @@ def pd_policy(obs):
     return jnp.clip(-KP * 1000.0 * obs[..., :3] - KD * obs[..., 3:], -1.0, 1.0)
 
 
-def _reference(scenario, n=N_DEFAULT, dt=1.0):
-    """Independent numpy loop: expm dynamics, HL planner, SPEC metrics."""
+def _zoh(n, dt):
     A = np.zeros((6, 6))
     A[0:3, 3:6] = np.eye(3)
     A[3, 0], A[3, 4], A[4, 3], A[5, 2] = 3 * n * n, 2 * n, -2 * n, -n * n
     M = np.zeros((9, 9))
     M[:6, :6], M[3:6, 6:] = A * dt, np.eye(3) * dt
     E = scipy.linalg.expm(M)
-    Phi, Gam = E[:6, :6], E[:6, 6:]
+    return E[:6, :6], E[:6, 6:]
+
+
+def _reference(scenario, n=N_DEFAULT, dt=1.0):
+    """Independent numpy loop: expm dynamics, HL planner, SPEC metrics; separations and
+    speeds also at the ZOH solution sampled every dt / 10 between ticks (the CW plant's
+    envelope)."""
+    Phi, Gam = _zoh(n, dt)
+    subs = [_zoh(n, dt * s / 10) for s in range(1, 10)]
     agents = scenario.agents
     x = [np.r_[a.start, 0, 0, 0] for a in agents]
     idx = [0] * len(agents)
@@ -39,12 +46,13 @@ def _reference(scenario, n=N_DEFAULT, dt=1.0):
     t = 0.0
     while any(i < len(a.waypoints) for i, a in zip(idx, agents, strict=True)):
         t += dt
-        new = []
+        new, us, live = [], [], [i < len(a.waypoints) for i, a in zip(idx, agents, strict=True)]
         for k, a in enumerate(agents):
             wp = np.array(a.waypoints[min(idx[k], len(a.waypoints) - 1)])
             obs = np.r_[(x[k][:3] - wp) / 1000.0, x[k][3:]]
             u = np.clip(-KP * 1000 * obs[:3] - KD * obs[3:], -1, 1)
             xn = Phi @ x[k] + Gam @ u
+            us.append(u)
             if idx[k] < len(a.waypoints):
                 out["dist"] += np.linalg.norm(xn[:3] - x[k][:3])
                 out["dv"] += np.linalg.norm(u) * dt
@@ -60,12 +68,18 @@ def _reference(scenario, n=N_DEFAULT, dt=1.0):
                 if idx[k] == len(a.waypoints):
                     out["finish"][k] = t
             new.append(xn)
+        mids = [[P @ x[k] + G @ us[k] for k in range(len(agents))] for P, G in subs]
         x = new
-        pos = np.array([v[:3] for v in x])
-        min_chief = min(min_chief, np.linalg.norm(pos, axis=1).min())
-        for i in range(len(pos)):
-            for j in range(i + 1, len(pos)):
-                min_sep = min(min_sep, np.linalg.norm(pos[i] - pos[j]))
+        for states in [*mids, x]:
+            pos = np.array([v[:3] for v in states])
+            min_chief = min(min_chief, np.linalg.norm(pos, axis=1).min())
+            for i in range(len(pos)):
+                for j in range(i + 1, len(pos)):
+                    min_sep = min(min_sep, np.linalg.norm(pos[i] - pos[j]))
+        for states in mids:
+            for k, v in enumerate(states):
+                if live[k]:
+                    out["vmax"] = max(out["vmax"], np.linalg.norm(v[3:]))
     return out, min_sep, min_chief
 
 
