@@ -150,3 +150,20 @@ def test_cw_envelope_sees_between_ticks():
         fine.append(np.linalg.norm((np.asarray(rel)[0] @ phi.T)[:3]))
     assert float(env.min_chief[0]) < ends - 0.8
     assert abs(float(env.min_chief[0]) - min(fine)) < 0.02
+
+
+def test_sweep_factor_rta_preset_selects_the_program():
+    from jaxsat.sweep import FACTORS, SweepDesign, plan
+
+    assert not FACTORS["rta_preset"].batched and FACTORS["rta_preset"].choices == RTA_PRESETS
+    assert "latency" in FACTORS and FACTORS["latency"].target == "timing"  # not RTAParams'
+    d = SweepDesign.from_dict(
+        {"name": "p", "scenario": "exp3", "replicates": 1,
+         "factors": {"plant": ["sim"], "rta_preset": ["default", "robust"]}}
+    )  # fmt: skip
+    groups = plan(d)
+    assert len(groups) == 2
+    filters = [g.run(0)[1].params for g in groups]
+    assert [p.robust_mode for p in filters] == [False, True]
+    assert filters[1].latency == 0.1 and filters[1].jitter == 0.1
+    assert all(not g.run(0)[1].params.robust_mode for g in plan(d, "pure")[:1])
