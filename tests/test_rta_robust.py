@@ -156,7 +156,7 @@ def test_sweep_factor_rta_preset_selects_the_program():
     from jaxsat.sweep import FACTORS, SweepDesign, plan
 
     assert not FACTORS["rta_preset"].batched and FACTORS["rta_preset"].choices == RTA_PRESETS
-    assert "latency" in FACTORS and FACTORS["latency"].target == "timing"  # not RTAParams'
+    assert FACTORS["latency"].cls.__name__ == "Timing"  # not RTAParams' (from the plant)
     d = SweepDesign.from_dict(
         {"name": "p", "scenario": "exp3", "replicates": 1,
          "factors": {"plant": ["sim"], "rta_preset": ["default", "robust"]}}
