@@ -166,4 +166,4 @@ def test_sweep_factor_rta_preset_selects_the_program():
     filters = [g.run(0)[1].params for g in groups]
     assert [p.robust_mode for p in filters] == [False, True]
     assert filters[1].latency == 0.1 and filters[1].jitter == 0.1
-    assert all(not g.run(0)[1].params.robust_mode for g in plan(d, "pure")[:1])
+    assert all(not g.run(0)[1].params.robust_mode for g in plan(d, rta_preset="pure")[:1])
