@@ -12,7 +12,6 @@ reuse the compiled program. Plants come from the one registry (``jaxsat.plants.r
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any
@@ -30,11 +29,14 @@ __all__ = [
     "RunConfig",
     "make_plant",
     "make_filter",
+    "rta_params",
+    "plant_timing",
     "scenario_task",
     "controller_for",
     "run_scenario",
     "summarize",
     "METRICS",
+    "REPORTED",
 ]
 
 #: Metric names of SPEC section 6 / issue 7 (per run; ``summarize`` adds means and SDs).
@@ -50,6 +52,10 @@ METRICS = (
     "mean_intervention",
 )
 
+#: What ``summarize`` reports: METRICS plus the peak speed at tick ends (``max_speed`` is the
+#: plant's between-tick envelope; on the CPS plant the tick-end state is the fed-back one).
+REPORTED = METRICS + ("max_speed_tick",)
+
 #: Controller-side constants shared by every plant (kept under its former name).
 RunConfig = Controller
 
@@ -63,15 +69,66 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
     )
 
 
-def make_filter(scenario: Scenario, **params):
-    """The RTA filter of the scenario (None when its RTA is off): ``scenario.rta_params()``
-    (its ``[rta_params]``, r_c = keep_out_radius by default) with keyword overrides."""
+#: Bound on the accelerations the robust filter's CW model does not see on the CW and SIM
+#: plants, m/s^2: the change of the CW drift over one held interval (2n |a| tau + 3n^2 |v|
+#: tau <= 4.3e-3 at |a| <= sqrt(3) m/s^2, tau = 1.1 s) plus J2 and nonlinear-CW terms
+#: (< 1e-5 within 1.5 km); docs/rta.md.
+D_MAX_SPACE = 5e-3
+#: The emulated lab's share (CPS plant, state feedback): an acceleration bound, m/s^2, and a
+#: distance margin, m, for the state jumps the lab feeds back every tick (measured by
+#: ``scripts/cps_disturbance.py``: at the 99.9th percentile velocity jumps of 3.2 m/s and
+#: position jumps of 2.9 m, gusts dominating). The margin covers one such jump's effect:
+#: 2.9 m + 3.2 m/s x 1.1 s held + 3.2^2 / (2 x 0.75 m/s^2) braking = 13.2 m -> 15 m
+#: (docs/rta.md, "CPS").
+D_MAX_LAB = 0.2
+R_MARGIN_LAB = 15.0
+
+
+def plant_timing(plant) -> tuple[float, float, float]:
+    """(period, latency, jitter) s of a plant's control timing (the first ``timing`` along
+    its ``inner`` chain; a plant without one is synchronous: (dt, 0, 0))."""
+    p = plant
+    while p is not None:
+        t = getattr(p, "timing", None)
+        if t is not None:
+            return float(t.period), float(t.latency), float(t.jitter)
+        p = getattr(p, "inner", None)
+    return float(plant.dt), 0.0, 0.0
+
+
+def rta_params(plant, preset: str = "default", **params):
+    """RTAParams of a preset (``pure``, ``default``, ``robust``) for a plant: the robust one
+    takes the plant's period, latency and jitter and its model-error bound d_max (unless
+    given in params); the others ignore the plant."""
+    from jaxsat.plants.cps import CPSPlant
+    from jaxsat.rta import RTAParams
+
+    if preset == "robust" and plant is not None:
+        dt, latency, jitter = plant_timing(plant)
+        lab = isinstance(plant, CPSPlant) and plant.coupling == "state_feedback"
+        auto = dict(dt=dt, latency=latency, jitter=jitter)
+        auto["d_max"] = D_MAX_SPACE + (D_MAX_LAB if lab else 0.0)
+        if lab:
+            auto["r_margin"] = R_MARGIN_LAB
+        params = {**auto, **params}
+    return RTAParams.preset(preset, **params)
+
+
+def make_filter(scenario: Scenario, preset: str | None = None, plant=None, **params):
+    """The RTA filter of the scenario (None when its RTA is off): `preset` (default: the
+    scenario file's ``[rta_params] preset``, else "default") with the scenario's
+    ``[rta_params]`` fields (r_c = keep_out_radius unless set) and keyword overrides; the
+    robust preset is fitted to `plant` (default the scenario's) by ``rta_params``."""
     if not scenario.rta:
         return None
     from jaxsat.rta import RTAFilter
 
-    base = scenario.rta_params()
-    return RTAFilter(dataclasses.replace(base, **params) if params else base)
+    name, fields = scenario.rta_settings()
+    name = preset or name
+    fields = {**fields, **params}
+    if name == "robust" and plant is None:
+        plant = make_plant(scenario)
+    return RTAFilter(rta_params(plant, name, **fields))
 
 
 def controller_for(policy, plant, config: Controller | None = None) -> Controller:
@@ -172,7 +229,7 @@ def run_scenario(
     return out
 
 
-def summarize(result: dict[str, Any], names=METRICS) -> dict[str, Any]:
+def summarize(result: dict[str, Any], names=REPORTED) -> dict[str, Any]:
     """Per-metric mean, sd, min, max, non-finite and run counts: ``jaxsat.metrics.summarize``."""
     from jaxsat.metrics import summarize as _summarize
 

@@ -29,6 +29,7 @@ import numpy as np
 from jaxsat.constants import R_C
 from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
+from jaxsat.rta.barriers import RTA_PRESETS  # preset names of [rta_params]
 from jaxsat.validation import check_positive, check_vector, read_mapping_file
 
 __all__ = [
@@ -46,20 +47,6 @@ PLANTS = PLANT_NAMES  # the plant registry's presets (jaxsat.plants.registry)
 
 #: Largest start speed a scenario accepts, m/s (far above the policy's ~8 m/s).
 MAX_START_SPEED = 50.0
-
-
-def _rta_presets() -> dict:
-    """Named RTAParams constructors usable as ``[rta_params] preset = ...``."""
-    from jaxsat.rta import RTAParams
-
-    out = {"default": RTAParams, "pure": RTAParams.pure}
-    if callable(getattr(RTAParams, "robust", None)):
-        out["robust"] = RTAParams.robust
-    return out
-
-
-#: Preset names of ``[rta_params] preset`` (more may exist where RTAParams defines them).
-RTA_PRESETS = ("default", "pure")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,33 +139,33 @@ class Scenario:
                         f"({what})"
                     )
 
-    def rta_params(self):
-        """The RTAParams of this scenario's filter: ``rta_config``'s preset (default
-        ``RTAParams()``) with its fields, and r_c = keep_out_radius unless it sets r_c."""
+    def rta_settings(self) -> tuple[str, dict]:
+        """(preset name, RTAParams fields) of this scenario's filter: ``rta_config``'s preset
+        (default "default") and fields, r_c = keep_out_radius unless it sets r_c (validated
+        names; the values are validated by RTAParams)."""
         import dataclasses as dc
 
         from jaxsat.rta import RTAParams
 
         cfg = dict(self.rta_config)
-        presets = _rta_presets()
         name = cfg.pop("preset", "default")
-        if name not in presets:
-            raise ValueError(
-                f"preset must be one of {sorted(presets)}, got {name!r}"
-                + (
-                    " (RTAParams.robust() is not available in this version)"
-                    if name == "robust"
-                    else ""
-                )
-            )
+        if name not in RTA_PRESETS:
+            raise ValueError(f"preset must be one of {list(RTA_PRESETS)}, got {name!r}")
         known = {f.name for f in dc.fields(RTAParams)}
         bad = sorted(set(cfg) - known)
         if bad:
             raise ValueError(f"unknown RTA parameter(s) {bad}; known: preset, {sorted(known)}")
         if "r_c" not in cfg and self.keep_out_radius > 0:
             cfg["r_c"] = float(self.keep_out_radius)
-        base = presets[name]()
-        return dc.replace(base, **cfg)
+        return name, cfg
+
+    def rta_params(self):
+        """The RTAParams of this scenario's filter (``rta_settings``; the robust preset at its
+        defaults: ``jaxsat.experiment.make_filter`` fits it to the plant's timing)."""
+        from jaxsat.rta import RTAParams
+
+        name, cfg = self.rta_settings()
+        return RTAParams.preset(name, **cfg)
 
     @property
     def n_agents(self) -> int:

@@ -38,6 +38,7 @@ from jaxsat.cli.output import (
     write_manifest,
 )
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
+from jaxsat.rta.barriers import RTA_PRESETS
 
 EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
 
@@ -211,7 +212,7 @@ def cmd_run(args) -> int:
     check_file_target(args.json, args.overwrite)
     import jaxsat
     from jaxsat.baseline import run_baseline
-    from jaxsat.experiment import make_filter, run_scenario, summarize
+    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
     from jaxsat.report.figures import plot_run
     from jaxsat.report.tables import format_experiment_table
     from jaxsat.scenarios import experiment
@@ -263,19 +264,27 @@ def cmd_run(args) -> int:
         sc = experiment(e, p)
         runs = 1 if p == "cw" else args.runs  # the CW plant is deterministic
         t0 = time.perf_counter()
-        res = run_scenario(sc, policy, runs=runs, seed=args.seed)
+        plant = make_plant(sc)
+        rta = make_filter(sc, args.rta, plant)
+        res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
         results[e][p] = summarize(res)
         per_agent[(e, p)] = res
         if not args.no_figures:
             fig = run_scenario(
-                sc, policy, runs=min(runs, args.figure_runs), seed=args.seed, trajectory=True
+                sc,
+                policy,
+                runs=min(runs, args.figure_runs),
+                seed=args.seed,
+                plant=plant,
+                rta=rta,
+                trajectory=True,
             )
             plot_run(
                 fig,
                 sc,
                 out / "figures" / f"{e}_{p}.png",
                 title=f"{e.upper()} on the {p.upper()} plant ({'RTA on' if sc.rta else 'RTA off'})",
-                rta=make_filter(sc),
+                rta=rta if rta is not None else make_filter(sc),
             )
         m = results[e][p]
         progress(
@@ -407,7 +416,7 @@ def cmd_scenario(args) -> int:
 
     sc = load_scenario(args.file)  # bad files fail here, before anything compiles
     import jaxsat
-    from jaxsat.experiment import make_filter, run_scenario, summarize
+    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
     from jaxsat.report.figures import plot_run
 
     policy = jaxsat.load_policy(args.policy)
@@ -431,7 +440,9 @@ def cmd_scenario(args) -> int:
         update_latest(root, out)
     _State.set(kept=f"manifest in {out}", resume=_rerun_hint(args))
     t0 = time.perf_counter()
-    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed))
+    plant = make_plant(sc)
+    rta = make_filter(sc, args.rta, plant)
+    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed, plant=plant, rta=rta))
     el = time.perf_counter() - t0
     table = format_scenario_table(res, sc)
     print(table)
@@ -442,12 +453,24 @@ def cmd_scenario(args) -> int:
     figs = []
     if not args.no_figures or args.figure:
         fig = run_scenario(
-            sc, policy, runs=min(args.runs, args.figure_runs), seed=args.seed, trajectory=True
+            sc,
+            policy,
+            runs=min(args.runs, args.figure_runs),
+            seed=args.seed,
+            plant=plant,
+            rta=rta,
+            trajectory=True,
         )
         targets = [args.figure] if args.figure else [out / "figures" / f"{sc.name}.png"]
         for t in targets:
             figs.append(
-                plot_run(fig, sc, t, title=f"{sc.name} ({sc.plant} plant)", rta=make_filter(sc))
+                plot_run(
+                    fig,
+                    sc,
+                    t,
+                    title=f"{sc.name} ({sc.plant} plant)",
+                    rta=rta if rta is not None else make_filter(sc),
+                )
             )
     if args.json:
         _write_json(args.json, res)
@@ -500,6 +523,18 @@ def cmd_rare(args) -> int:
     from jaxsat.rare.cli import main as rare_main
 
     return rare_main(args)
+
+
+def add_rta_option(p) -> None:
+    """--rta pure|default|robust: the filter preset where the RTA is on."""
+    p.add_argument(
+        "--rta",
+        choices=RTA_PRESETS,
+        default=None,
+        help="RTA filter preset where the RTA is on: pure (the paper's), default, robust "
+        "(latency-aware, recoverable set, model-error margins; docs/rta.md); default: a "
+        "scenario file's [rta_params] preset, else default",
+    )
 
 
 class _Parser(argparse.ArgumentParser):
@@ -602,6 +637,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="which plants (default all three)",
     )
     r.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    add_rta_option(r)
     r.set_defaults(fn=cmd_run)
     ap.run_parser = r
 
@@ -633,6 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the figure to this file instead of the output folder",
     )
     s.add_argument("--no-figures", action="store_true", help="skip the figure")
+    add_rta_option(s)
     s.set_defaults(fn=cmd_scenario)
 
     w = sub.add_parser(
@@ -653,6 +690,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="target runs per chunk, the unit of progress and of writing (default 2048)",
     )
     add_ray_options(w)
+    add_rta_option(w)
     w.set_defaults(fn=cmd_sweep)
 
     q = sub.add_parser(

@@ -41,12 +41,13 @@ def _rta_presets():
         "off": None,
         "pure": RTAParams.pure,
         "default": RTAParams,
+        "robust": RTAParams.robust,
     }
 
 
 RTA_PRESETS = tuple(_rta_presets())
 #: presets named by SPEC 7 that this version does not have yet (why, for the error message)
-_NOT_YET = {"robust": "the robust RTA filter (RTAParams.robust()) is not available yet"}
+_NOT_YET: dict[str, str] = {}
 METHODS = ("mc", "ce", "search")
 _OPS = ("<=", ">=", "<", ">")
 
