@@ -53,7 +53,7 @@ def _cfg(**kw):
         ({"event": "max_speed > fast"}, "threshold 'fast' is not a number"),
         ({"event": []}, "event: empty list"),
         ({"budget": 0}, "budget must be an integer >= 1"),
-        ({"rta": "robust"}, "rta must be one of off, pure, default"),
+        ({"rta": "fast"}, "rta must be one of off, pure, default, robust"),
         ({"plant": "mars"}, "'plant': level 'mars'"),
         ({"colour": 1}, "unknown key(s) ['colour']"),
         ({"perturb": {}}, "perturb must hold at least one"),
@@ -267,12 +267,12 @@ def evaluate():
 def test_cli_bad_config_exit_2(tmp_path, capsys, evaluate):
     f = tmp_path / "bad.toml"
     f.write_text(
-        'event = "max_speed > 3"\nmethod = "ce"\nbudget = 10\nrta = "robust"\n'
+        'event = "max_speed > 3"\nmethod = "ce"\nbudget = 10\nrta = "fast"\n'
         '[perturb.r_c]\ndist = "normal"\nmean = 50.0\nsd = 1.0\n'
     )
     assert evaluate.main(["rare", str(f)]) == 2
     err = capsys.readouterr().err
-    assert "rta must be one of off, pure, default" in err and "robust" in err
+    assert "rta must be one of off, pure, default, robust" in err and "fast" in err
     assert err.count("\n") == 1
 
 

@@ -19,193 +19,47 @@ Installed as jaxsat-evaluate; evaluate.py in a checkout is the same program.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
-import math
 import os
 import signal
 import sys
 import threading
 import time
-from pathlib import Path
 
+from jaxsat.cli.commands import (  # noqa: F401  (re-exported)
+    _SCENARIO_ROWS,
+    _num,
+    _scenario_plant,
+    add_ray_options,
+    add_rta_option,
+    cmd_baseline,
+    cmd_rare,
+    cmd_scenario,
+    cmd_sweep,
+    format_scenario_table,
+)
+from jaxsat.cli.common import (  # noqa: F401  (re-exported: evaluate.<name>)
+    _PROGRESS,
+    EXPERIMENT_NAMES,
+    _argv_line,
+    _folder,
+    _jsonable,
+    _nonfinite_exit,
+    _plant_presets,
+    _positive_int,
+    _rerun_hint,
+    _State,
+    _write_json,
+    _write_results_csv,
+    baseline_metrics,
+    interaction_check,
+)
 from jaxsat.cli.output import (
     check_file_target,
     make_manifest,
-    new_run_folder,
-    prepare_out,
     update_latest,
     write_manifest,
 )
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
-from jaxsat.rta.barriers import RTA_PRESETS
-
-EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
-
-
-def _positive_int(name):
-    def parse(s):
-        try:
-            v = int(s)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {s!r}") from None
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {v}")
-        return v
-
-    return parse
-
-
-def _jsonable(x):
-    """Replace non-finite floats by None (strict JSON) recursively."""
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
-def _write_json(path, data):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False))
-    return path
-
-
-#: Interrupt handling: what a command has kept so far and how to go on (one line on Ctrl-C).
-_PROGRESS = {"kept": "nothing written yet", "resume": "rerun the same command"}
-
-
-class _State:
-    """What ``main`` says when interrupted."""
-
-    @staticmethod
-    def set(kept=None, resume=None):
-        if kept is not None:
-            _PROGRESS["kept"] = kept
-        if resume is not None:
-            _PROGRESS["resume"] = resume
-
-
-def baseline_metrics(res: dict) -> dict:
-    """The Exp-1 'Training baseline' column as experiment metrics (per metre x 2300 m).
-
-    Derived figures (ratios of means over the episodes), so no per-run min/max: those are
-    None; ``max_speed_max`` is the largest peak speed over the episodes."""
-    col = res["column"]
-    n = int(res["trials"])
-
-    def metric(name, value, sd=None, vmax=None):
-        bad = value is not None and not math.isfinite(value)
-        return {
-            name: value,
-            f"{name}_sd": sd,
-            f"{name}_min": None,
-            f"{name}_max": vmax,
-            f"{name}_nonfinite": n if bad else 0,
-            f"{name}_runs": 0 if (bad or value is None) else n,
-        }
-
-    out: dict = {}
-    out |= metric("targets_reached", 4 * res["success_rate"])
-    out |= metric("time_s", col["time_s"])
-    out |= metric("distance_m", col["distance_m"])
-    out |= metric("delta_v", col["delta_v"])
-    out |= metric("min_separation_m", None)
-    out |= metric("min_chief_distance_m", None)
-    out |= metric("max_speed", res["peak_speed_mean"], res["peak_speed_sd"], res["peak_speed_max"])
-    out |= metric("rta_active_fraction", 0.0, 0.0)
-    out["runs"] = n
-    # random training episodes: no second agent and no chief
-    out["not_applicable"] = ["min_chief_distance_m", "min_separation_m"]
-    return out
-
-
-def interaction_check(per_agent: dict) -> str:
-    """Exp 2 agent 1 against Exp 1 (same start and legs, no RTA): no interaction expected."""
-    import numpy as np
-
-    lines = []
-    for p in PLANT_NAMES:
-        if ("exp1", p) not in per_agent or ("exp2", p) not in per_agent:
-            continue
-        one, two = per_agent[("exp1", p)], per_agent[("exp2", p)]
-        row = [f"{p:>4}"]
-        for key, label in (
-            ("time_s", "time s"),
-            ("distance_m", "distance m"),
-            ("delta_v", "dv m/s"),
-        ):
-            a = np.asarray(one[f"per_agent_{key}"])[:, 0]
-            b = np.asarray(two[f"per_agent_{key}"])[:, 0]
-            row.append(f"{label} {b.mean():8.1f} vs {a.mean():8.1f} +- {a.std():.1f}")
-        lines.append("  ".join(row))
-    if not lines:
-        return ""
-    head = "== EXP2 agent 1 vs EXP1 (same legs, RTA off: the agents do not interact) =="
-    return "\n".join([head, *lines])
-
-
-def _argv_line(args) -> str:
-    import shlex
-
-    return shlex.join(["evaluate.py", *args._argv])
-
-
-def _rerun_hint(args) -> str:
-    """How to start again: the same command (a new folder), or with --overwrite for --out."""
-    line = _argv_line(args)
-    if args.out is not None and not args.overwrite:
-        return f"start again with: {line} --overwrite"
-    return f"start again with: {line}"
-
-
-def _folder(args, what: str) -> tuple[Path, Path | None]:
-    """The output folder of run/scenario (checked before anything compiles) and its root."""
-    if args.out is not None:
-        return prepare_out(args.out, args.overwrite), None
-    root = Path(args.results_root)
-    return new_run_folder(root, what), root
-
-
-def _plant_presets(plants) -> dict:
-    from jaxsat.experiment import make_plant
-    from jaxsat.scenarios import experiment
-
-    out = {}
-    for p in plants:
-        try:
-            out[p] = repr(make_plant(experiment("exp2", p)))
-        except Exception as e:  # pragma: no cover - recorded, never fatal
-            out[p] = f"unavailable: {e}"
-    return out
-
-
-def _write_results_csv(path: Path, results: dict) -> None:
-    with open(path, "w", newline="") as f:
-        w = csv.writer(f)
-        names = sorted({k for e in results.values() for m in e.values() for k in m})
-        w.writerow(["experiment", "plant", *names])
-        for e, cols in results.items():
-            for p, m in cols.items():
-                row = []
-                for n in names:
-                    v = m.get(n)
-                    row.append(";".join(map(str, v)) if isinstance(v, (list, tuple)) else v)
-                w.writerow([e, p, *row])
-
-
-def _nonfinite_exit(results: dict) -> int:
-    """Exit status 3 with one stderr line naming every non-finite metric, else 0."""
-    from jaxsat.metrics import nonfinite_report
-
-    bad = nonfinite_report(results)
-    if not bad:
-        return 0
-    print("evaluate.py: non-finite results: " + "; ".join(bad), file=sys.stderr)
-    return 3
 
 
 def cmd_run(args) -> int:
@@ -314,227 +168,6 @@ def cmd_run(args) -> int:
         + f" in {time.perf_counter() - t_start:.0f} s"
     )
     return _nonfinite_exit(results)
-
-
-def _num(v, sig=4) -> str:
-    """3-4 significant digits without scientific notation for ordinary magnitudes."""
-    if v is None:
-        return "-"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "nan"
-    a = abs(v)
-    if a >= 10**sig:
-        return f"{v:.0f}"
-    if a != 0 and a < 1e-3:
-        return f"{v:.2e}"
-    s = f"{v:.{sig}g}"
-    return s
-
-
-def cmd_baseline(args) -> int:
-    check_file_target(args.json, args.overwrite)
-    import jaxsat
-    from jaxsat.baseline import exp1_legs, format_baseline, run_baseline
-
-    policy = jaxsat.load_policy(args.policy)
-    t0 = time.perf_counter()
-    res = run_baseline(policy, trials=args.trials, seed=args.seed)
-    legs = exp1_legs(policy)
-    res["exp1_legs"] = legs
-    print(format_baseline(res))
-    print(
-        f"Exp-1 legs (-200 -> 300 -> -300 m along x, CW, 10 m acceptance): "
-        f"{legs['targets_reached']}/{len(legs['legs'])} targets, {legs['time_s']:.0f} s, "
-        f"peak speed {legs['peak_speed']:.2f} m/s"
-    )
-    print(f"({args.trials} episodes in {time.perf_counter() - t0:.1f} s)")
-    if args.json:
-        _write_json(args.json, res)
-        print(f"wrote {args.json}")
-    return 0
-
-
-#: Rows of the scenario table: metric, label, how targets are shown.
-_SCENARIO_ROWS = (
-    ("targets_reached", "targets reached"),
-    ("time_s", "time s"),
-    ("distance_m", "distance m"),
-    ("delta_v", "delta-v m/s"),
-    ("min_separation_m", "min agent-agent m"),
-    ("min_chief_distance_m", "min agent-chief m"),
-    ("max_speed", "max speed m/s"),
-    ("rta_active_fraction", "RTA active fraction"),
-    ("mean_intervention", "mean intervention N"),
-)
-
-
-def format_scenario_table(summary: dict, scenario) -> str:
-    """The scenario command's table: mean, sd, min, max per metric; targets as k/N."""
-    total = scenario.total_targets
-    na = set(summary.get("not_applicable") or ())
-    rows = [("metric", "mean", "sd", "min", "max", "runs")]
-    for name, label in _SCENARIO_ROWS:
-        if name not in summary:
-            continue
-        n_bad = summary.get(f"{name}_nonfinite") or 0
-        runs = f"{summary.get(f'{name}_runs', summary['runs'])}/{summary['runs']}"
-        if name in na:
-            rows.append((label, "n/a", "", "", "", "(one agent)"))
-            continue
-        vals = [summary.get(name), summary.get(f"{name}_sd")]
-        vals += [summary.get(f"{name}_min"), summary.get(f"{name}_max")]
-        if name == "targets_reached":
-            cells = [f"{_num(v)}/{total}" if v is not None else "-" for v in vals[:1]]
-            cells += [_num(vals[1])]
-            cells += [f"{_num(v)}/{total}" if v is not None else "-" for v in vals[2:]]
-        else:
-            cells = [_num(v) for v in vals]
-        if n_bad:
-            runs += f", {n_bad} non-finite"
-            cells[0] = f"nan ({n_bad}/{summary['runs']})"
-        rows.append((label, *cells, runs))
-    w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    lines = []
-    for j, r in enumerate(rows):
-        lines.append(
-            f"{r[0]:<{w[0]}}  " + "  ".join(f"{c:>{w[i + 1]}}" for i, c in enumerate(r[1:]))
-        )
-        if j == 0:
-            lines.append("-" * len(lines[0]))
-    head = (
-        f"scenario {scenario.name!r}: {scenario.n_agents} agent(s), {total} targets, "
-        f"plant {scenario.plant}, RTA {'on' if scenario.rta else 'off'}, "
-        f"{summary['runs']} run(s)"
-    )
-    return "\n".join([head, *lines])
-
-
-def cmd_scenario(args) -> int:
-    check_file_target(args.json, args.overwrite)
-    check_file_target(args.figure, args.overwrite, "--figure")
-    from jaxsat.scenarios import load_scenario
-
-    sc = load_scenario(args.file)  # bad files fail here, before anything compiles
-    import jaxsat
-    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
-    from jaxsat.report.figures import plot_run
-
-    policy = jaxsat.load_policy(args.policy)
-    out, root = _folder(args, f"scenario-{sc.name}")
-    write_manifest(
-        out,
-        make_manifest(
-            command=_argv_line(args),
-            argv=args._argv,
-            policy=args.policy,
-            seeds={"monte_carlo": args.seed},
-            plants={sc.plant: repr(_scenario_plant(sc))},
-            extra={
-                "scenario_file": str(Path(args.file).resolve()),
-                "scenario": sc.to_dict(),
-                "runs": args.runs,
-            },
-        ),
-    )
-    if root is not None:
-        update_latest(root, out)
-    _State.set(kept=f"manifest in {out}", resume=_rerun_hint(args))
-    t0 = time.perf_counter()
-    plant = make_plant(sc)
-    rta = make_filter(sc, args.rta, plant)
-    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed, plant=plant, rta=rta))
-    el = time.perf_counter() - t0
-    table = format_scenario_table(res, sc)
-    print(table)
-    print(f"({args.runs} runs in {el:.1f} s)")
-    (out / "tables.txt").write_text(table + "\n")
-    _write_json(out / "results.json", res)
-    written = ["results.json", "tables.txt", "manifest.json"]
-    figs = []
-    if not args.no_figures or args.figure:
-        fig = run_scenario(
-            sc,
-            policy,
-            runs=min(args.runs, args.figure_runs),
-            seed=args.seed,
-            plant=plant,
-            rta=rta,
-            trajectory=True,
-        )
-        targets = [args.figure] if args.figure else [out / "figures" / f"{sc.name}.png"]
-        for t in targets:
-            figs.append(
-                plot_run(
-                    fig,
-                    sc,
-                    t,
-                    title=f"{sc.name} ({sc.plant} plant)",
-                    rta=rta if rta is not None else make_filter(sc),
-                )
-            )
-    if args.json:
-        _write_json(args.json, res)
-    print(
-        f"wrote {out}/: {', '.join(written)}"
-        + "".join(f", {f}" for f in figs)
-        + (f", and {args.json}" if args.json else "")
-        + (f"; {root / 'latest'} points at it" if root is not None else "")
-    )
-    return _nonfinite_exit({sc.name: res})
-
-
-def _scenario_plant(sc):
-    from jaxsat.experiment import make_plant
-
-    try:
-        return make_plant(sc)
-    except Exception as e:  # pragma: no cover
-        return f"unavailable: {e}"
-
-
-def cmd_sweep(args) -> int:
-    """The sweep's own CLI (it reports an interrupt itself: finished chunks are kept)."""
-    from jaxsat.sweep import main as sweep_main
-
-    return sweep_main(args)
-
-
-def add_ray_options(p) -> None:
-    """--ray [ADDRESS] and --ray-workers N (chunks as Ray tasks; docs/sweeps.md)."""
-    p.add_argument(
-        "--ray",
-        nargs="?",
-        const="local",
-        default=None,
-        metavar="ADDRESS",
-        help="compute chunks as Ray tasks: no ADDRESS starts a local Ray runtime on this "
-        "machine's cores; 'auto' or HOST:PORT joins a running cluster (needs the ray extra)",
-    )
-    p.add_argument(
-        "--ray-workers",
-        type=_positive_int("--ray-workers"),
-        default=None,
-        metavar="N",
-        help="Ray worker processes (default: the cluster's CPUs)",
-    )
-
-
-def cmd_rare(args) -> int:
-    from jaxsat.rare.cli import main as rare_main
-
-    return rare_main(args)
-
-
-def add_rta_option(p) -> None:
-    """--rta pure|default|robust: the filter preset where the RTA is on."""
-    p.add_argument(
-        "--rta",
-        choices=RTA_PRESETS,
-        default=None,
-        help="RTA filter preset where the RTA is on: pure (the paper's), default, robust "
-        "(latency-aware, recoverable set, model-error margins; docs/rta.md); default: a "
-        "scenario file's [rta_params] preset, else default",
-    )
 
 
 class _Parser(argparse.ArgumentParser):

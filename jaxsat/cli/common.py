@@ -1,0 +1,183 @@
+"""Helpers shared by the evaluate.py commands: output folders, JSON, progress state."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+from jaxsat.cli.output import (
+    new_run_folder,
+    prepare_out,
+)
+from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
+
+EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
+
+
+def _positive_int(name):
+    def parse(s):
+        try:
+            v = int(s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {s!r}") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {v}")
+        return v
+
+    return parse
+
+
+def _jsonable(x):
+    """Replace non-finite floats by None (strict JSON) recursively."""
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _write_json(path, data):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False))
+    return path
+
+
+#: Interrupt handling: what a command has kept so far and how to go on (one line on Ctrl-C).
+_PROGRESS = {"kept": "nothing written yet", "resume": "rerun the same command"}
+
+
+class _State:
+    """What ``main`` says when interrupted."""
+
+    @staticmethod
+    def set(kept=None, resume=None):
+        if kept is not None:
+            _PROGRESS["kept"] = kept
+        if resume is not None:
+            _PROGRESS["resume"] = resume
+
+
+def baseline_metrics(res: dict) -> dict:
+    """The Exp-1 'Training baseline' column as experiment metrics (per metre x 2300 m).
+
+    Derived figures (ratios of means over the episodes), so no per-run min/max: those are
+    None; ``max_speed_max`` is the largest peak speed over the episodes."""
+    col = res["column"]
+    n = int(res["trials"])
+
+    def metric(name, value, sd=None, vmax=None):
+        bad = value is not None and not math.isfinite(value)
+        return {
+            name: value,
+            f"{name}_sd": sd,
+            f"{name}_min": None,
+            f"{name}_max": vmax,
+            f"{name}_nonfinite": n if bad else 0,
+            f"{name}_runs": 0 if (bad or value is None) else n,
+        }
+
+    out: dict = {}
+    out |= metric("targets_reached", 4 * res["success_rate"])
+    out |= metric("time_s", col["time_s"])
+    out |= metric("distance_m", col["distance_m"])
+    out |= metric("delta_v", col["delta_v"])
+    out |= metric("min_separation_m", None)
+    out |= metric("min_chief_distance_m", None)
+    out |= metric("max_speed", res["peak_speed_mean"], res["peak_speed_sd"], res["peak_speed_max"])
+    out |= metric("rta_active_fraction", 0.0, 0.0)
+    out["runs"] = n
+    # random training episodes: no second agent and no chief
+    out["not_applicable"] = ["min_chief_distance_m", "min_separation_m"]
+    return out
+
+
+def interaction_check(per_agent: dict) -> str:
+    """Exp 2 agent 1 against Exp 1 (same start and legs, no RTA): no interaction expected."""
+    import numpy as np
+
+    lines = []
+    for p in PLANT_NAMES:
+        if ("exp1", p) not in per_agent or ("exp2", p) not in per_agent:
+            continue
+        one, two = per_agent[("exp1", p)], per_agent[("exp2", p)]
+        row = [f"{p:>4}"]
+        for key, label in (
+            ("time_s", "time s"),
+            ("distance_m", "distance m"),
+            ("delta_v", "dv m/s"),
+        ):
+            a = np.asarray(one[f"per_agent_{key}"])[:, 0]
+            b = np.asarray(two[f"per_agent_{key}"])[:, 0]
+            row.append(f"{label} {b.mean():8.1f} vs {a.mean():8.1f} +- {a.std():.1f}")
+        lines.append("  ".join(row))
+    if not lines:
+        return ""
+    head = "== EXP2 agent 1 vs EXP1 (same legs, RTA off: the agents do not interact) =="
+    return "\n".join([head, *lines])
+
+
+def _argv_line(args) -> str:
+    import shlex
+
+    return shlex.join(["evaluate.py", *args._argv])
+
+
+def _rerun_hint(args) -> str:
+    """How to start again: the same command (a new folder), or with --overwrite for --out."""
+    line = _argv_line(args)
+    if args.out is not None and not args.overwrite:
+        return f"start again with: {line} --overwrite"
+    return f"start again with: {line}"
+
+
+def _folder(args, what: str) -> tuple[Path, Path | None]:
+    """The output folder of run/scenario (checked before anything compiles) and its root."""
+    if args.out is not None:
+        return prepare_out(args.out, args.overwrite), None
+    root = Path(args.results_root)
+    return new_run_folder(root, what), root
+
+
+def _plant_presets(plants) -> dict:
+    from jaxsat.experiment import make_plant
+    from jaxsat.scenarios import experiment
+
+    out = {}
+    for p in plants:
+        try:
+            out[p] = repr(make_plant(experiment("exp2", p)))
+        except Exception as e:  # pragma: no cover - recorded, never fatal
+            out[p] = f"unavailable: {e}"
+    return out
+
+
+def _write_results_csv(path: Path, results: dict) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        names = sorted({k for e in results.values() for m in e.values() for k in m})
+        w.writerow(["experiment", "plant", *names])
+        for e, cols in results.items():
+            for p, m in cols.items():
+                row = []
+                for n in names:
+                    v = m.get(n)
+                    row.append(";".join(map(str, v)) if isinstance(v, (list, tuple)) else v)
+                w.writerow([e, p, *row])
+
+
+def _nonfinite_exit(results: dict) -> int:
+    """Exit status 3 with one stderr line naming every non-finite metric, else 0."""
+    from jaxsat.metrics import nonfinite_report
+
+    bad = nonfinite_report(results)
+    if not bad:
+        return 0
+    print("evaluate.py: non-finite results: " + "; ".join(bad), file=sys.stderr)
+    return 3
