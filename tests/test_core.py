@@ -66,7 +66,10 @@ def test_import_changes_no_jax_config_and_prints_nothing():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout == "False\n"
     # the modules that import brax print nothing either (mujoco's warp notice is swallowed)
-    code = "import jaxsat.envs, jaxsat.gym, jaxsat.baseline, jaxsat.training.checkpoints"
+    code = (
+        "import jaxsat, jaxsat.envs, jaxsat.gym, jaxsat.baseline, jaxsat.training.checkpoints; "
+        "jaxsat.load_policy()"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout == ""
 

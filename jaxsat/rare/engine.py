@@ -287,7 +287,7 @@ def run_search(cfg: RareConfig, eng: Engine) -> RareResult:
     steps = (cfg.budget - R) // R  # R gradient runs per step, then R re-evaluations
     c = cfg.event.clauses[0]
     sign = 1.0 if c.upper else -1.0
-    gs = gradient_search(cfg, eng.policy, lo, hi, R, steps, log=eng.log)
+    gs = gradient_search(cfg, eng.policy, lo, hi, restarts=R, steps=steps, log=eng.log)
     rng = np.random.default_rng([cfg.seed, 16, 3])
     xr = lo + (hi - lo) * rng.uniform(size=(cfg.budget, len(lo)))
     # one sweep-engine batch: the random search's runs, then each restart's best point

@@ -137,10 +137,12 @@ class GradSpec:
 
 
 @functools.partial(jax.jit, static_argnames=("spec",))
-def _grad_step(spec: GradSpec, controller, L0, J, x0, lo, hi, tau, weight, keys, u):
+def _grad_step(spec: GradSpec, data: tuple, u):
     """vmap over restarts of value_and_grad(weight . surrogates) w.r.t. u in the unit box;
-    weight (len(SMOOTH_METRICS),) picks the metric and its sign. Returns the objective, every
-    metric of the run's summary (METRICS order) and the gradient."""
+    data = (controller, L0, J, x0, lo, hi, tau, weight, keys); weight (len(SMOOTH_METRICS),)
+    picks the metric and its sign. Returns the objective, every metric of the run's summary
+    (METRICS order) and the gradient."""
+    controller, L0, J, x0, lo, hi, tau, weight, keys = data
 
     def obj(u, key):
         x = lo + u * (hi - lo)
@@ -167,7 +169,7 @@ def _grad_step(spec: GradSpec, controller, L0, J, x0, lo, hi, tau, weight, keys,
     return val, mets, g
 
 
-def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) -> dict:
+def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None) -> dict:
     """Adam ascent from `restarts` random points, `steps` gradient runs each."""
     from jaxsat.sweep.program import run_keys
 
@@ -191,7 +193,7 @@ def gradient_search(cfg, policy, lo, hi, restarts: int, steps: int, log=None) ->
     trace = []
     nonfinite = 0
     for k in range(steps):
-        _, mets, g = _grad_step(spec, *args, jnp.asarray(u))
+        _, mets, g = _grad_step(spec, args, jnp.asarray(u))
         metric, g = np.asarray(mets, np.float64)[:, mi], np.asarray(g, np.float64)
         bad = ~np.all(np.isfinite(g), axis=1)
         nonfinite += int(bad.sum())

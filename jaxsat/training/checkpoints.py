@@ -106,6 +106,9 @@ def env_params_from_json(d: dict) -> dict:
 
 def network_factory(network_config: dict):
     """brax PPO network factory for a jaxsat network description."""
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training import networks as brax_networks
     from brax.training.agents.ppo import networks as ppo_networks
 
@@ -119,6 +122,9 @@ def network_factory(network_config: dict):
 
 
 def _make_networks(network_config: dict):
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.acme import running_statistics
 
     normalize = lambda x, y: x  # noqa: E731
@@ -136,6 +142,9 @@ def _make_networks(network_config: dict):
 
 def save_checkpoint(ckpt_dir, step: int, params, brax_config, network_config: dict) -> Path:
     """Write one checkpoint <ckpt_dir>/<step:012d>/ (brax/orbax + jaxsat network config)."""
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
     path = Path(ckpt_dir) / f"{int(step):012d}"
@@ -186,6 +195,9 @@ def _resolve_checkpoint(path) -> Path:
 
 def load_checkpoint(path) -> tuple:
     """(normalizer state, policy params, value params) from a checkpoint (numpy leaves)."""
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
     step_dir = _resolve_checkpoint(path)
@@ -232,6 +244,10 @@ def _policy_arrays(params) -> dict[str, np.ndarray]:
 def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, controller, meta):
     import jax
     import jax.numpy as jnp
+
+    from jaxsat._compat import quiet_brax_import
+
+    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.acme import running_statistics
     from brax.training.agents.ppo import networks as ppo_networks
     from flax import traverse_util
