@@ -6,21 +6,14 @@ import math
 import time
 from pathlib import Path
 
-from jaxsat.cli.common import (  # noqa: F401
-    _PROGRESS,
-    EXPERIMENT_NAMES,
+from jaxsat.cli.common import (
     _argv_line,
     _folder,
-    _jsonable,
     _nonfinite_exit,
-    _plant_presets,
     _positive_int,
     _rerun_hint,
     _State,
     _write_json,
-    _write_results_csv,
-    baseline_metrics,
-    interaction_check,
 )
 from jaxsat.cli.output import (
     check_file_target,

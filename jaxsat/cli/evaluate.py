@@ -25,24 +25,20 @@ import sys
 import threading
 import time
 
-from jaxsat.cli.commands import (  # noqa: F401  (re-exported)
-    _SCENARIO_ROWS,
+from jaxsat.cli.commands import (
     _num,
-    _scenario_plant,
     add_ray_options,
     add_rta_option,
     cmd_baseline,
     cmd_rare,
     cmd_scenario,
     cmd_sweep,
-    format_scenario_table,
 )
-from jaxsat.cli.common import (  # noqa: F401  (re-exported: evaluate.<name>)
+from jaxsat.cli.common import (
     _PROGRESS,
     EXPERIMENT_NAMES,
     _argv_line,
     _folder,
-    _jsonable,
     _nonfinite_exit,
     _plant_presets,
     _positive_int,

@@ -67,7 +67,7 @@ def main(args) -> int:
     """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy,
     args.ray / args.ray_workers (the sweep engine's chunks as Ray tasks)."""
     import jaxsat
-    from jaxsat.sweep.cli import make_executor
+    from jaxsat.sweep.cli import make_executor, report_interrupt
     from jaxsat.sweep.store import _policy_fingerprint
 
     cfg = load_rare_config(args.config)
@@ -85,14 +85,7 @@ def main(args) -> int:
             cfg, policy, out, policy_id=_policy_fingerprint(args.policy), executor=executor
         )
     except KeyboardInterrupt:
-        if sys.stderr.isatty():
-            sys.stderr.write("\n")
-        print(
-            f"evaluate.py: interrupted: finished chunks are kept in {out}; "
-            "run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 130
+        return report_interrupt(out)
     finally:
         if executor is not None:
             executor.shutdown()

@@ -22,6 +22,18 @@ def _default_out(design: SweepDesign) -> Path:
     return Path("results") / f"sweep_{safe}.parquet"
 
 
+def report_interrupt(out) -> int:
+    """Ctrl-C during a resumable job: one stderr line saying what was kept -> exit 130."""
+    if sys.stderr.isatty():
+        sys.stderr.write("\n")  # end the progress line
+    print(
+        f"evaluate.py: interrupted: finished chunks are kept in {out}; "
+        "run the same command again to resume",
+        file=sys.stderr,
+    )
+    return 130
+
+
 def make_executor(args):
     """The executor the CLI flags ask for: None (this process) or a started RayExecutor."""
     address = getattr(args, "ray", None)
@@ -69,14 +81,7 @@ def main(args) -> int:
             rta_preset=preset,
         )
     except KeyboardInterrupt:
-        if sys.stderr.isatty():
-            sys.stderr.write("\n")  # end the progress line
-        print(
-            f"evaluate.py: interrupted: finished chunks are kept in {out}; "
-            "run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 130
+        return report_interrupt(out)
     finally:
         if executor is not None:
             executor.shutdown()

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat._compat import quiet_brax_import
 from jaxsat.training.policy import (
     ControllerConstants,
     LoadedPolicy,
@@ -106,8 +107,6 @@ def env_params_from_json(d: dict) -> dict:
 
 def network_factory(network_config: dict):
     """brax PPO network factory for a jaxsat network description."""
-    from jaxsat._compat import quiet_brax_import
-
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training import networks as brax_networks
     from brax.training.agents.ppo import networks as ppo_networks
@@ -122,8 +121,6 @@ def network_factory(network_config: dict):
 
 
 def _make_networks(network_config: dict):
-    from jaxsat._compat import quiet_brax_import
-
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.acme import running_statistics
 
@@ -142,8 +139,6 @@ def _make_networks(network_config: dict):
 
 def save_checkpoint(ckpt_dir, step: int, params, brax_config, network_config: dict) -> Path:
     """Write one checkpoint <ckpt_dir>/<step:012d>/ (brax/orbax + jaxsat network config)."""
-    from jaxsat._compat import quiet_brax_import
-
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
@@ -195,8 +190,6 @@ def _resolve_checkpoint(path) -> Path:
 
 def load_checkpoint(path) -> tuple:
     """(normalizer state, policy params, value params) from a checkpoint (numpy leaves)."""
-    from jaxsat._compat import quiet_brax_import
-
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
@@ -244,8 +237,6 @@ def _policy_arrays(params) -> dict[str, np.ndarray]:
 def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, controller, meta):
     import jax
     import jax.numpy as jnp
-
-    from jaxsat._compat import quiet_brax_import
 
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.acme import running_statistics
