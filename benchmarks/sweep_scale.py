@@ -46,7 +46,7 @@ def _cmd(design: Path, out: Path) -> list[str]:
 def _env(devices: int) -> dict:
     env = dict(os.environ)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    env["JAX_COMPILATION_CACHE_DIR"] = ""  # cold compiles, as on a new machine
+    env["JAXSAT_CACHE_DIR"] = ""  # cold compiles, as on a new machine
     return env
 
 

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_one(devices: int, seed: int, timesteps: int | None, out: Path) -> dict:
     env = dict(os.environ)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    env["JAX_COMPILATION_CACHE_DIR"] = ""
+    env["JAXSAT_CACHE_DIR"] = ""
     cmd = [sys.executable, str(ROOT / "train.py"), "--preset", "paper", "--seed", str(seed)]
     cmd += ["--out", str(out), "--final-episodes", "0"]
     if timesteps:
@@ -71,7 +71,7 @@ def run_smoke(out: Path) -> dict:
     """One cold `train.py --preset smoke` process: wall and CPU seconds."""
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
-    env["JAX_COMPILATION_CACHE_DIR"] = ""
+    env["JAXSAT_CACHE_DIR"] = ""
     cmd = [sys.executable, str(ROOT / "train.py"), "--preset", "smoke", "--out", str(out)]
     cmd += ["--final-episodes", "0"]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)

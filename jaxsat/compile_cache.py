@@ -1,16 +1,21 @@
-"""Where the persistent XLA compilation cache lives: one folder per CPU and jaxlib build.
+"""The persistent XLA compilation cache: one folder per CPU and jaxlib build, on by default.
 
 XLA CPU executables are compiled for the host's instruction set. A cache folder shared between
 machines (a home directory on a cluster, a container image moved to another host) makes JAX
 try to load executables built for another CPU, and it prints pages of ``cpu_aot_loader ...
 SIGILL`` warnings before recompiling. Keying the folder by CPU model, CPU feature flags and the
-jaxlib version keeps each machine on its own entries.
+jaxlib version keeps each machine on its own entries: the folder in use is always
+``<root>/<cpu-key>``.
 
-    ~/.cache/jaxsat/xla/<cpu-key>/       the default (``default_cache_dir()``)
-    JAX_COMPILATION_CACHE_DIR=/some/dir  use that folder as is
-    JAX_COMPILATION_CACHE_DIR=           no persistent cache
+    root = ~/.cache/jaxsat/xla              the default (``CACHE_ROOT``)
+    JAXSAT_CACHE_DIR=/some/dir              another root (JAX_COMPILATION_CACHE_DIR is read
+                                            the same way when JAXSAT_CACHE_DIR is not set)
+    JAXSAT_CACHE_DIR=  or  --no-cache       no persistent cache
 
-Clear it with ``rm -rf ~/.cache/jaxsat/xla`` (it only holds compiled programs).
+Every entry point (``evaluate.py`` and its commands, ``train.py``, the benchmarks) calls
+:func:`configure` in ``main()``; the test suite points it at a folder inside pytest's own cache
+(``tests/conftest.py``). Importing this module imports no jax. Clear the cache with
+``rm -rf ~/.cache/jaxsat/xla`` (it only holds compiled programs).
 """
 
 from __future__ import annotations
@@ -20,10 +25,21 @@ import os
 import platform
 from pathlib import Path
 
-__all__ = ["CACHE_ROOT", "cpu_description", "cpu_key", "default_cache_dir", "resolve_cache_dir"]
+__all__ = [
+    "CACHE_ROOT",
+    "ENV_VAR",
+    "configure",
+    "cpu_description",
+    "cpu_key",
+    "default_cache_dir",
+    "resolve_cache_dir",
+]
 
 #: Parent of the per-CPU cache folders.
 CACHE_ROOT = Path(os.path.expanduser("~")) / ".cache" / "jaxsat" / "xla"
+#: The environment variable naming another root ('' turns the cache off).
+ENV_VAR = "JAXSAT_CACHE_DIR"
+_JAX_VAR = "JAX_COMPILATION_CACHE_DIR"
 
 
 def cpu_description() -> dict[str, str]:
@@ -68,9 +84,42 @@ def default_cache_dir() -> Path:
 
 
 def resolve_cache_dir(environ=None) -> Path | None:
-    """The folder to use: JAX_COMPILATION_CACHE_DIR if set ('' disables), else the default."""
+    """The folder to use, ``<root>/<cpu-key>``, or None when the cache is off.
+
+    The root is JAXSAT_CACHE_DIR if set, else JAX_COMPILATION_CACHE_DIR if set, else
+    ``CACHE_ROOT``; a variable set to '' turns the cache off.
+    """
     environ = os.environ if environ is None else environ
-    if "JAX_COMPILATION_CACHE_DIR" in environ:
-        v = environ["JAX_COMPILATION_CACHE_DIR"]
-        return Path(v) if v else None
+    for var in (ENV_VAR, _JAX_VAR):
+        if var in environ:
+            v = environ[var]
+            return Path(os.path.expanduser(v)) / cpu_key() if v else None
     return default_cache_dir()
+
+
+def configure(enabled: bool = True, environ=None) -> Path | None:
+    """Turn JAX's persistent compilation cache on (at :func:`resolve_cache_dir`) or off.
+
+    Call it in an entry point's ``main()`` before the first compile. Every program is cached,
+    however quickly it compiled (a warm process then compiles nothing). The folder is also
+    written to ``JAXSAT_CACHE_DIR``'s root in ``environ``, so child processes (sweep workers,
+    subprocesses) use the same cache. Returns the folder in use, or None when off.
+    """
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache as cc
+
+    environ = os.environ if environ is None else environ
+    folder = resolve_cache_dir(environ) if enabled else None
+    if folder is not None:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            folder = None  # an unwritable home: run without a persistent cache
+    environ[ENV_VAR] = str(folder.parent) if folder is not None else ""
+    environ.pop(_JAX_VAR, None)
+    cc.reset_cache()
+    jax.config.update("jax_compilation_cache_dir", str(folder) if folder is not None else None)
+    jax.config.update("jax_enable_compilation_cache", folder is not None)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return folder

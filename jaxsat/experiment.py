@@ -23,7 +23,7 @@ from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.scenarios import Scenario
-from jaxsat.tasks.waypoints import WaypointTask, run_task, task_from_arrays
+from jaxsat.tasks.waypoints import WaypointTask, run_batch, task_from_arrays
 
 __all__ = [
     "RunConfig",
@@ -171,7 +171,7 @@ def scenario_task(scenario: Scenario) -> WaypointTask:
 @functools.partial(jax.jit, static_argnames=("num_steps", "trajectory", "mesh"))
 def _run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps, trajectory, mesh=None):
     def batch(keys, loop, task):
-        return jax.vmap(lambda k: run_task(loop, task, k, num_steps, trajectory))(keys)
+        return run_batch(loop, task, keys, num_steps, trajectory)
 
     if mesh is not None:  # each device runs its slice of the runs (see jaxsat.sharding)
         from jaxsat.sharding import shard_map_batch
@@ -199,7 +199,9 @@ def run_scenario(
     rta: a filter ``(rel (A,6), acc (A,3), nominal (A,3) N, n) -> (thrust (A,3), info)`` with
     ``info.active`` and ``info.intervention`` (A,) (``jaxsat.rta.RTAInfo``),
     default ``make_filter(scenario)``. Returns numpy arrays: each name of METRICS (runs,),
-    per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays.
+    per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays
+    up to the last tick any run took (a run's ticks after its own end repeat its last one,
+    with "running" False). The metrics are those of trajectory=False (to rounding).
     mesh: a ``jaxsat.sharding.batch_mesh()`` to split the runs over its devices (the batch is
     padded to a multiple of the device count; results are the same as unsharded).
     config: the controller constants (default: the policy's, see ``controller_for``).
@@ -224,9 +226,26 @@ def run_scenario(
         loop, scenario_task(scenario), keys, num_steps, trajectory, mesh=mesh
     )
     out = {k: np.asarray(v)[:n_keys] for k, v in summary.items()}
-    if traj is not None:
-        out["trajectory"] = {k: np.asarray(v)[:n_keys] for k, v in traj.items()}
+    if traj is not None:  # up to the last tick any run took
+        ran = np.asarray(traj["running"])[:n_keys].any(axis=(0, 2))
+        T = int(np.nonzero(ran)[0].max()) + 1 if ran.any() else 1
+        out["trajectory"] = {k: np.asarray(v)[:n_keys, :T] for k, v in traj.items()}
     return out
+
+
+def run_scenario_drawn(
+    scenario: Scenario, policy, *, runs: int, figure_runs: int, seed: int = 0, **kw
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``run_scenario`` for a table and a figure: (result of `runs` runs, result of its first
+    min(runs, figure_runs) runs with their trajectories). When every run is drawn this is one
+    program and one pass (the result carries the trajectories); else the drawn runs are run
+    again with the same keys (the same runs). Keywords go to ``run_scenario``."""
+    if runs <= figure_runs:
+        res = run_scenario(scenario, policy, runs=runs, seed=seed, trajectory=True, **kw)
+        return {k: v for k, v in res.items() if k != "trajectory"}, res
+    res = run_scenario(scenario, policy, runs=runs, seed=seed, **kw)
+    keys = jax.random.split(jax.random.PRNGKey(seed), runs)[:figure_runs]
+    return res, run_scenario(scenario, policy, keys=keys, trajectory=True, **kw)
 
 
 def summarize(result: dict[str, Any], names=REPORTED) -> dict[str, Any]:

@@ -15,6 +15,21 @@ import pytest  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 
+def pytest_configure(config):
+    """The suite's persistent compilation cache: a folder of pytest's own cache (cleared by
+    ``pytest --cache-clear``), per CPU like every entry point's, shared with the entry points
+    the tests start as subprocesses. JAXSAT_TEST_CACHE_DIR names another root ('' turns the
+    cache off, so every program compiles)."""
+    from jaxsat import compile_cache
+
+    root = os.environ.get("JAXSAT_TEST_CACHE_DIR")
+    if root is None:
+        cache = getattr(config, "cache", None)
+        root = str(cache.mkdir("jaxsat-xla")) if cache is not None else ""
+    os.environ[compile_cache.ENV_VAR] = root
+    compile_cache.configure(enabled=bool(root))
+
+
 @pytest.fixture(scope="session")
 def waypoint_env():
     from jaxsat.envs import WaypointEnv

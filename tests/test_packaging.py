@@ -87,21 +87,12 @@ def test_compile_cache_is_keyed_by_cpu(monkeypatch):
     assert compile_cache.cpu_key() != key  # another instruction set: another folder
     assert compile_cache.resolve_cache_dir({}) == compile_cache.CACHE_ROOT / compile_cache.cpu_key()
     assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": ""}) is None
-    assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/x")
-
-
-def test_train_uses_the_per_cpu_cache():
-    from jaxsat.cli import train
-
-    env = {}
-    train.configure_process(env)
-    assert env["JAX_COMPILATION_CACHE_DIR"] == str(compile_cache.default_cache_dir())
-    env = {"JAX_COMPILATION_CACHE_DIR": "/elsewhere"}
-    train.configure_process(env)
-    assert env["JAX_COMPILATION_CACHE_DIR"] == "/elsewhere"
-    env = {"JAX_COMPILATION_CACHE_DIR": ""}
-    train.configure_process(env)
-    assert "JAX_COMPILATION_CACHE_DIR" not in env  # '' turns the cache off
+    key = compile_cache.cpu_key()
+    assert compile_cache.resolve_cache_dir({"JAX_COMPILATION_CACHE_DIR": "/x"}) == Path("/x") / key
+    assert compile_cache.resolve_cache_dir({"JAXSAT_CACHE_DIR": "/y"}) == Path("/y") / key
+    assert compile_cache.resolve_cache_dir({"JAXSAT_CACHE_DIR": ""}) is None
+    both = {"JAXSAT_CACHE_DIR": "/y", "JAX_COMPILATION_CACHE_DIR": "/x"}
+    assert compile_cache.resolve_cache_dir(both) == Path("/y") / key  # jaxsat's wins
 
 
 def test_console_scripts_are_thin():
@@ -118,3 +109,27 @@ def test_console_scripts_are_thin():
         timeout=120,
     )
     assert p.returncode == 0 and "--experiments" in p.stdout
+
+
+def test_compile_cache_writes_to_the_cpu_folder_only(tmp_path):
+    """An entry point's configure() caches every program under <root>/<cpu-key> and nowhere
+    else; a fresh process then compiles nothing new; --no-cache (enabled=False) writes none."""
+    code = (
+        "import sys, jax; from jaxsat import compile_cache as c; "
+        "c.configure(enabled=sys.argv[1] == 'on'); "
+        "print(int(jax.jit(lambda x: x * 3 + 1)(2)))"
+    )
+    env = {**os.environ, "JAXSAT_CACHE_DIR": str(tmp_path)}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+
+    def run(mode):
+        p = subprocess.run(
+            [sys.executable, "-c", code, mode], env=env, capture_output=True, text=True
+        )
+        assert p.returncode == 0 and p.stdout.strip() == "7", p.stderr
+        return sorted(q.relative_to(tmp_path) for q in tmp_path.rglob("*") if q.is_file())
+
+    assert run("off") == []
+    first = run("on")
+    assert first and all(q.parts[0] == compile_cache.cpu_key() for q in first)
+    assert run("on") == first  # a warm process adds nothing: it loaded what it needed

@@ -124,7 +124,13 @@ def cmd_scenario(args) -> int:
 
     sc = load_scenario(args.file)  # bad files fail here, before anything compiles
     import jaxsat
-    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
+    from jaxsat.experiment import (
+        make_filter,
+        make_plant,
+        run_scenario,
+        run_scenario_drawn,
+        summarize,
+    )
     from jaxsat.report.figures import plot_run
 
     policy = jaxsat.load_policy(args.policy)
@@ -150,7 +156,20 @@ def cmd_scenario(args) -> int:
     t0 = time.perf_counter()
     plant = make_plant(sc)
     rta = make_filter(sc, args.rta, plant)
-    res = summarize(run_scenario(sc, policy, runs=args.runs, seed=args.seed, plant=plant, rta=rta))
+    drawn = not args.no_figures or args.figure
+    if drawn:
+        raw, fig = run_scenario_drawn(
+            sc,
+            policy,
+            runs=args.runs,
+            figure_runs=args.figure_runs,
+            seed=args.seed,
+            plant=plant,
+            rta=rta,
+        )
+    else:
+        raw = run_scenario(sc, policy, runs=args.runs, seed=args.seed, plant=plant, rta=rta)
+    res = summarize(raw)
     el = time.perf_counter() - t0
     table = format_scenario_table(res, sc)
     print(table)
@@ -159,16 +178,7 @@ def cmd_scenario(args) -> int:
     _write_json(out / "results.json", res)
     written = ["results.json", "tables.txt", "manifest.json"]
     figs = []
-    if not args.no_figures or args.figure:
-        fig = run_scenario(
-            sc,
-            policy,
-            runs=min(args.runs, args.figure_runs),
-            seed=args.seed,
-            plant=plant,
-            rta=rta,
-            trajectory=True,
-        )
+    if drawn:
         targets = [args.figure] if args.figure else [out / "figures" / f"{sc.name}.png"]
         for t in targets:
             figs.append(

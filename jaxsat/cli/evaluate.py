@@ -62,7 +62,13 @@ def cmd_run(args) -> int:
     check_file_target(args.json, args.overwrite)
     import jaxsat
     from jaxsat.baseline import run_baseline
-    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
+    from jaxsat.experiment import (
+        make_filter,
+        make_plant,
+        run_scenario,
+        run_scenario_drawn,
+        summarize,
+    )
     from jaxsat.report.figures import plot_run
     from jaxsat.report.tables import format_experiment_table
     from jaxsat.scenarios import experiment
@@ -116,19 +122,21 @@ def cmd_run(args) -> int:
         t0 = time.perf_counter()
         plant = make_plant(sc)
         rta = make_filter(sc, args.rta, plant)
-        res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
-        results[e][p] = summarize(res)
-        per_agent[(e, p)] = res
-        if not args.no_figures:
-            fig = run_scenario(
+        if args.no_figures:
+            res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
+        else:
+            res, fig = run_scenario_drawn(
                 sc,
                 policy,
-                runs=min(runs, args.figure_runs),
+                runs=runs,
+                figure_runs=args.figure_runs,
                 seed=args.seed,
                 plant=plant,
                 rta=rta,
-                trajectory=True,
             )
+        results[e][p] = summarize(res)
+        per_agent[(e, p)] = res
+        if not args.no_figures:
             plot_run(
                 fig,
                 sc,
@@ -195,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", title="commands", metavar="COMMAND")
 
     def common(p, *, folder=True):
+        no_cache(p)
         p.add_argument(
             "--policy",
             default=None,
@@ -320,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_ray_options(w)
     add_rta_option(w)
+    no_cache(w)
     w.set_defaults(fn=cmd_sweep)
 
     q = sub.add_parser(
@@ -336,18 +346,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
     add_ray_options(q)
+    no_cache(q)
     q.set_defaults(fn=cmd_rare)
     return ap
 
 
-def configure_jax() -> None:
+def no_cache(p) -> None:
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (~/.cache/jaxsat/xla/<cpu>; "
+        "JAXSAT_CACHE_DIR sets another root, '' turns it off)",
+    )
+
+
+def configure_jax(args=None) -> None:
     """Process setup, before any compute: float64 for the SIM plant's ECI propagation and the
-    RTA quadratic program (JAX's 64-bit mode; the policy stays float32), quiet brax import."""
+    RTA quadratic program (JAX's 64-bit mode; the policy stays float32), the persistent
+    compilation cache (``jaxsat.compile_cache``) unless --no-cache, quiet brax import."""
     import jax
 
+    from jaxsat import compile_cache
     from jaxsat._compat import quiet_brax_import
 
     jax.config.update("jax_enable_x64", True)
+    compile_cache.configure(enabled=not getattr(args, "no_cache", False))
     quiet_brax_import()
 
 
@@ -383,7 +406,7 @@ def main(argv=None) -> int:
             # sweep: Python's KeyboardInterrupt (its CLI keeps finished chunks and says so)
             handler = signal.default_int_handler if args.fn is cmd_sweep else _exit_on_sigint
             previous = signal.signal(signal.SIGINT, handler)
-        configure_jax()
+        configure_jax(args)
         return args.fn(args)
     except (ValueError, FileNotFoundError) as e:
         print(f"evaluate.py: error: {e}", file=sys.stderr)

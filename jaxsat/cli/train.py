@@ -12,8 +12,8 @@ Training runs in float32 on every host CPU core as a separate XLA device (set in
 before jax is imported; importing this module changes nothing). A run directory gets
 run.json, metrics.jsonl (one line per eval) and an orbax checkpoint per eval; the final
 policy is exported to --export (default <run>/policy). Compiled programs are cached in
-~/.cache/jaxsat/xla/<cpu-key>/ (JAX_COMPILATION_CACHE_DIR overrides it, '' disables it; delete
-the folder to clear it).
+~/.cache/jaxsat/xla/<cpu-key>/ (JAXSAT_CACHE_DIR sets another root, '' or --no-cache disables
+it; delete the folder to clear it), so a second run skips the compile.
 
 Installed as ``jaxsat-train``; ``train.py`` in a checkout is the same program.
 """
@@ -46,22 +46,13 @@ def configure_process(environ=os.environ) -> None:
     """Process setup for training; must run before jax is imported (this module imports none).
 
     Every host CPU core becomes a separate XLA device (unless XLA_FLAGS already sets the
-    count), and the persistent XLA compilation cache is on, so a second run of the same
-    configuration skips most of the compile (JAX_COMPILATION_CACHE_DIR overrides the
-    location; "" disables it). The default folder is per CPU and jaxlib build
-    (``jaxsat.compile_cache``): executables compiled for another CPU are never loaded, which
-    used to print pages of ``cpu_aot_loader ... SIGILL`` warnings. JAX's 64-bit mode stays
-    off: training needs no float64.
+    count). JAX's 64-bit mode stays off: training needs no float64. The persistent compilation
+    cache is turned on in main() (``jaxsat.compile_cache``; --no-cache turns it off).
     """
-    from jaxsat.compile_cache import default_cache_dir  # imports no jax
-
     if _DEVFLAG not in environ.get("XLA_FLAGS", ""):
         environ["XLA_FLAGS"] = (
             environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
         ).strip()
-    environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(default_cache_dir()))
-    if not environ["JAX_COMPILATION_CACHE_DIR"]:
-        del environ["JAX_COMPILATION_CACHE_DIR"]
 
 
 def _device_count() -> int:
@@ -130,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="fresh random episodes to evaluate the final policy on "
         "(default 2000; smoke 64; 0 skips)",
+    )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (see above)",
     )
     n = p.add_argument_group("policy network")
     n.add_argument(
@@ -305,8 +301,10 @@ def main(argv=None) -> int:
     plan = _plan(parser, args, devices)
 
     # --- training (imports jax/brax) --------------------------------------------------------
+    from jaxsat import compile_cache
     from jaxsat._compat import quiet_brax_import
 
+    compile_cache.configure(enabled=not args.no_cache)
     quiet_brax_import()
     from jaxsat.envs import WaypointParams
     from jaxsat.training import checkpoints as ck

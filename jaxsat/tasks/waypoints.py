@@ -4,11 +4,12 @@ Per agent: the next waypoint is handed out when the measured position is within 
 radius, or when the current waypoint task times out (a missed target). A finished agent keeps
 station at its last waypoint (still an obstacle for the others) and stops accumulating metrics.
 
-    summary, traj = run_task(loop, task, key, num_steps, trajectory=False)
+    summary, traj = run_task(loop, task, key, num_steps, trajectory=False)   # one run
+    summary, traj = run_batch(loop, task, keys, num_steps, trajectory=False)  # runs at once
 
 ``loop`` is a ``jaxsat.loop.ClosedLoop`` with a policy; ``task`` a ``WaypointTask`` (starts,
 waypoints, timeout and acceptance radius are data; the waypoint counts are static). Pure and
-not jitted: the scenario runner and the sweeps vmap it over runs.
+not jitted: the sweeps vmap ``run_task`` over runs; the scenario runner calls ``run_batch``.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxsat.loop import ClosedLoop
+from jaxsat.loop import ClosedLoop, tree_where
 from jaxsat.plants.base import pairwise_min
 
-__all__ = ["WaypointTask", "task_from_arrays", "run_task", "pairwise_min"]
+__all__ = ["WaypointTask", "task_from_arrays", "run_batch", "run_task", "pairwise_min"]
 
 
 @struct.dataclass
@@ -167,3 +168,48 @@ def run_task(loop: ClosedLoop, task: WaypointTask, key, num_steps: int, trajecto
         c,
     )
     return _summary(c), None
+
+
+def run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps: int, trajectory: bool = False):
+    """Runs of one task, one per key (R,) -> (summary of (R, ...) arrays, trajectory or None).
+
+    The same runs as ``vmap(run_task)``: each run stops once its agents have finished (or at
+    num_steps) and keeps its state from then on; the batch stops when every run has. With
+    trajectory=True the per-tick arrays are recorded on the way, (R, T, ...) with T =
+    num_steps, a finished run's tail repeating its last tick ("running" and "reached" False
+    there).
+    """
+    if not trajectory:
+        return jax.vmap(lambda k: run_task(loop, task, k, num_steps)[0])(keys), None
+    c = jax.vmap(lambda k: _init(loop, task, k))(keys)
+    tick = jax.vmap(lambda c: _tick(loop, task, c, True))
+
+    def alive(c):
+        return jnp.any(c["running"], axis=-1) & (c["step"] < num_steps)
+
+    out_shape = jax.eval_shape(tick, c)[1]
+    R = keys.shape[0]
+    buf = jax.tree.map(lambda s: jnp.zeros((R, num_steps) + s.shape[1:], s.dtype), out_shape)
+
+    def body(carry):
+        c, buf, s = carry
+        live = alive(c)
+        nc, out = tick(c)
+        buf = jax.tree.map(lambda b, x: b.at[:, s].set(x), buf, out)
+        return tree_where(live, nc, c), buf, s + 1
+
+    c, buf, _ = jax.lax.while_loop(
+        lambda carry: jnp.any(alive(carry[0])), body, (c, buf, jnp.zeros((), jnp.int32))
+    )
+    steps = c["step"]
+    last = jnp.minimum(jnp.arange(num_steps)[None, :], jnp.maximum(steps, 1)[:, None] - 1)
+
+    def fill(b):  # a run's ticks after its end repeat its last one
+        idx = last.reshape(last.shape + (1,) * (b.ndim - 2))
+        return jnp.take_along_axis(b, idx, axis=1)
+
+    traj = jax.tree.map(fill, buf)
+    ticked = (jnp.arange(num_steps)[None, :] < steps[:, None])[..., None]  # (R, T, 1)
+    traj["running"] = traj["running"] & ticked
+    traj["reached"] = traj["reached"] & ticked
+    return jax.vmap(_summary)(c), traj
