@@ -16,6 +16,9 @@ def _starting(signum, frame):  # Ctrl-C while the program is still importing
 
 if __name__ == "__main__":  # not when imported (tests import this file)
     signal.signal(signal.SIGINT, _starting)
+    from jaxsat.cli.entry import prepare_process
+
+    prepare_process()  # before jax is imported
 
 from jaxsat.cli.evaluate import *  # noqa: E402,F403  (tests and scripts use its names)
 from jaxsat.cli.evaluate import main  # noqa: E402

@@ -7,6 +7,9 @@ The program is ``jaxsat.cli.train`` (installed as ``jaxsat-train``); this file o
 import sys
 
 try:
+    from jaxsat.cli.entry import prepare_process
+
+    prepare_process()  # before jax is imported
     from jaxsat.cli.train import main
 except KeyboardInterrupt:  # Ctrl-C while the program is still importing
     print("train.py: interrupted while starting; nothing was written", file=sys.stderr)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")  # as the entry points (jaxsat.cli.entry)
 
 import jax  # noqa: E402
 import pytest  # noqa: E402

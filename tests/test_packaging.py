@@ -72,8 +72,8 @@ def test_wheel_holds_policies_and_entry_points(tmp_path):
         assert n in names, n
     ep = next(n for n in names if n.endswith("entry_points.txt"))
     text = zipfile.ZipFile(whl).read(ep).decode()
-    assert "jaxsat-evaluate = jaxsat.cli.evaluate:main" in text
-    assert "jaxsat-train = jaxsat.cli.train:main" in text
+    assert "jaxsat-evaluate = jaxsat.cli.entry:evaluate" in text
+    assert "jaxsat-train = jaxsat.cli.entry:train" in text
 
 
 def test_compile_cache_is_keyed_by_cpu(monkeypatch):
@@ -115,18 +115,21 @@ def test_compile_cache_writes_to_the_cpu_folder_only(tmp_path):
     """An entry point's configure() caches every program under <root>/<cpu-key> and nowhere
     else; a fresh process then compiles nothing new; --no-cache (enabled=False) writes none."""
     code = (
-        "import sys, jax; from jaxsat import compile_cache as c; "
+        "import sys; from jaxsat.cli.entry import prepare_process; prepare_process(); "
+        "import jax; from jaxsat import compile_cache as c; "
         "c.configure(enabled=sys.argv[1] == 'on'); "
         "print(int(jax.jit(lambda x: x * 3 + 1)(2)))"
     )
     env = {**os.environ, "JAXSAT_CACHE_DIR": str(tmp_path)}
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    env.pop("TF_CPP_MIN_LOG_LEVEL", None)
 
     def run(mode):
         p = subprocess.run(
             [sys.executable, "-c", code, mode], env=env, capture_output=True, text=True
         )
         assert p.returncode == 0 and p.stdout.strip() == "7", p.stderr
+        assert "SIGILL" not in p.stderr and "cpu_aot_loader" not in p.stderr, p.stderr
         return sorted(q.relative_to(tmp_path) for q in tmp_path.rglob("*") if q.is_file())
 
     assert run("off") == []
