@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
 from jaxsat.plants import CPSPlant, CWPlant, J2Plant
 
 GOAL = np.array([300.0, 0.0, 0.0])
@@ -56,7 +57,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 64, 512])
     ap.add_argument("--lab-rate", type=float, default=100.0, help="CPS lab rate, Hz")
+    compile_cache.add_option(ap)
     a = ap.parse_args(argv)
+    compile_cache.configure(enabled=not a.no_cache)
     jax.config.update("jax_enable_x64", True)  # the J2 plant's ECI propagation is float64
 
     sim = J2Plant()

@@ -16,6 +16,8 @@ import statistics
 import sys
 import time
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 
 import jax  # noqa: E402
@@ -166,7 +168,9 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 4096, 16384])
     ap.add_argument("--numpy-max-envs", type=int, default=16384)
+    compile_cache.add_option(ap)
     args = ap.parse_args(argv)
+    compile_cache.configure(enabled=not args.no_cache)
     print(
         f"jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()}, "
         f"{os.cpu_count()} CPUs; {args.steps} steps, median of {args.repeats}"

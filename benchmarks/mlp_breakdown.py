@@ -18,6 +18,8 @@ import argparse
 import os
 import sys
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 
 import jax  # noqa: E402
@@ -76,7 +78,9 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--peak", action="store_true", help="print the matmul's MAC/s per core")
+    compile_cache.add_option(ap)
     a = ap.parse_args(argv)
+    compile_cache.configure(enabled=not a.no_cache)
     for name, v in (("--envs", a.envs), ("--steps", a.steps), ("--repeats", a.repeats)):
         if v < 1:
             ap.error(f"{name} must be >= 1, got {v}")

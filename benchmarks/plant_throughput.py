@@ -20,6 +20,8 @@ import os
 import sys
 import time
 
+from jaxsat import compile_cache  # imports no jax
+
 
 def _parse():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -29,6 +31,7 @@ def _parse():
     ap.add_argument("--devices", type=int, default=2, help="host CPU devices to shard over")
     ap.add_argument("--j2-ticks", type=int, default=20, help="policy ticks per timed call (J2)")
     ap.add_argument("--cw-ticks", type=int, default=500, help="policy ticks per timed call (CW)")
+    compile_cache.add_option(ap)
     args = ap.parse_args()
     for name in ("agents_per_env", "repeats", "devices", "j2_ticks", "cw_ticks"):
         if getattr(args, name) < 1:
@@ -52,6 +55,7 @@ def main():
     from jaxsat.plants import CWPlant, J2Plant
 
     jax.config.update("jax_enable_x64", True)  # the J2 plant's ECI propagation is float64
+    compile_cache.configure(enabled=not args.no_cache)
 
     devices = jax.devices()[: args.devices]
     mesh = Mesh(np.array(devices), ("b",))

@@ -18,6 +18,8 @@ import subprocess
 import sys
 import time
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 
 def _cpu() -> str:
     try:
@@ -36,7 +38,9 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=4096)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--block", type=int, default=512)
+    compile_cache.add_option(ap)
     args = ap.parse_args(argv)
+    compile_cache.configure(enabled=not args.no_cache)
 
     import jax
 

@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -62,7 +64,9 @@ def main(argv=None):
     ap.add_argument("--workers", type=int, default=2, help="Ray worker processes")
     ap.add_argument("--repeats", type=int, default=3, help="warm repeats (median)")
     ap.add_argument("--tasks", type=int, default=32, help="one-run CW chunks for the overhead")
+    compile_cache.add_option(ap)
     a = ap.parse_args(argv)
+    compile_cache.configure(enabled=not a.no_cache)
     jax.config.update("jax_enable_x64", True)
     import jaxsat
     from jaxsat.sweep.ray_exec import RayExecutor

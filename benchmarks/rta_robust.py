@@ -20,6 +20,8 @@ import subprocess
 import sys
 import time
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 
 import jax  # noqa: E402
@@ -41,7 +43,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=8192)
     ap.add_argument("--repeats", type=int, default=7)
+    compile_cache.add_option(ap)
     a = ap.parse_args(argv)
+    compile_cache.configure(enabled=not a.no_cache)
     jax.config.update("jax_enable_x64", True)
     from jaxsat.constants import N_DEFAULT
     from jaxsat.rta import RTAFilter, RTAParams

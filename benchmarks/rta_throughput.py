@@ -22,6 +22,8 @@ import sys
 import time
 from pathlib import Path
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repo root: benchmarks.harness
 
 # One XLA host device per core: the vmapped batch is split across them (jaxsat.sharding).
@@ -193,7 +195,9 @@ def main(argv=None):
     ap.add_argument("--kvs", type=float, nargs="+", default=[1.0, 1.5, 2.0, 3.0])
     ap.add_argument("--horizon", type=int, default=2000, help="liveness sweep horizon, s")
     ap.add_argument("--seed", type=int, default=11, help="liveness sweep perturbation seed")
+    compile_cache.add_option(ap)
     args = ap.parse_args(argv)
+    compile_cache.configure(enabled=not args.no_cache)
     jax.config.update("jax_enable_x64", True)  # the RTA quadratic program is float64
     print(
         f"jax {jax.__version__}, backend {jax.default_backend()}, "

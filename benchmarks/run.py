@@ -43,6 +43,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 VENVS = ROOT / ".benchvenvs"
@@ -292,7 +294,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--peer-seconds", type=float, default=5.0)
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
+    compile_cache.add_option(ap)
     a = ap.parse_args(argv)
+    compile_cache.configure(enabled=not a.no_cache)
     jax.config.update("jax_enable_x64", True)  # the RTA and the SIM plant are float64
     if a.quick:
         a.env_envs, a.rta_batch, a.plant_runs, a.sweep_runs = 4096, 2048, 128, 512

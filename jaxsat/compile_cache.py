@@ -28,6 +28,7 @@ from pathlib import Path
 __all__ = [
     "CACHE_ROOT",
     "ENV_VAR",
+    "add_option",
     "configure",
     "cpu_description",
     "cpu_key",
@@ -95,6 +96,16 @@ def resolve_cache_dir(environ=None) -> Path | None:
             v = environ[var]
             return Path(os.path.expanduser(v)) / cpu_key() if v else None
     return default_cache_dir()
+
+
+def add_option(parser) -> None:
+    """The ``--no-cache`` flag every entry point takes (an argparse parser or group)."""
+    parser.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache (~/.cache/jaxsat/xla/<cpu>; "
+        f"{ENV_VAR} sets another root, '' turns it off)",
+    )
 
 
 def configure(enabled: bool = True, environ=None) -> Path | None:

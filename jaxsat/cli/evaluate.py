@@ -352,12 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def no_cache(p) -> None:
-    p.add_argument(
-        "--no-cache",
-        action="store_true",
-        help="do not use the persistent compilation cache (~/.cache/jaxsat/xla/<cpu>; "
-        "JAXSAT_CACHE_DIR sets another root, '' turns it off)",
-    )
+    from jaxsat.compile_cache import add_option  # imports no jax
+
+    add_option(p)
 
 
 def configure_jax(args=None) -> None:

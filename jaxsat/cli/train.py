@@ -29,6 +29,7 @@ import sys
 import time
 from pathlib import Path
 
+from jaxsat import compile_cache  # imports no jax
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
@@ -122,11 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="fresh random episodes to evaluate the final policy on "
         "(default 2000; smoke 64; 0 skips)",
     )
-    p.add_argument(
-        "--no-cache",
-        action="store_true",
-        help="do not use the persistent compilation cache (see above)",
-    )
+    compile_cache.add_option(p)
     n = p.add_argument_group("policy network")
     n.add_argument(
         "--activation",
@@ -301,7 +298,6 @@ def main(argv=None) -> int:
     plan = _plan(parser, args, devices)
 
     # --- training (imports jax/brax) --------------------------------------------------------
-    from jaxsat import compile_cache
     from jaxsat._compat import quiet_brax_import
 
     compile_cache.configure(enabled=not args.no_cache)
