@@ -170,6 +170,31 @@ def run_task(loop: ClosedLoop, task: WaypointTask, key, num_steps: int, trajecto
     return _summary(c), None
 
 
+def _trajectory_buffer(c, num_steps: int) -> dict:
+    """Zeros for the per-tick records of ``_tick`` (R runs, T = num_steps): floats in the
+    plant's dtype, as the loop computes them (built from the carry, so the tick is traced
+    once; ``run_batch`` checks the records against it while tracing)."""
+    R, A = c["running"].shape
+    f = c["distance"].dtype
+
+    def z(*shape, dtype=f):
+        return jnp.zeros((R, num_steps, *shape), dtype)
+
+    return {
+        "t": z(),
+        "true": z(A, 6),
+        "obs": z(A, 6),
+        "waypoint": z(A, 3),
+        "wp_index": z(A, dtype=jnp.int32),
+        "reached": z(A, dtype=bool),
+        "nominal": z(A, 3),
+        "applied": z(A, 3),
+        "rta_active": z(A),
+        "intervention": z(A),
+        "running": z(A, dtype=bool),
+    }
+
+
 def run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps: int, trajectory: bool = False):
     """Runs of one task, one per key (R,) -> (summary of (R, ...) arrays, trajectory or None).
 
@@ -187,14 +212,15 @@ def run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps: int, trajec
     def alive(c):
         return jnp.any(c["running"], axis=-1) & (c["step"] < num_steps)
 
-    out_shape = jax.eval_shape(tick, c)[1]
-    R = keys.shape[0]
-    buf = jax.tree.map(lambda s: jnp.zeros((R, num_steps) + s.shape[1:], s.dtype), out_shape)
+    buf = _trajectory_buffer(c, num_steps)
 
     def body(carry):
         c, buf, s = carry
         live = alive(c)
         nc, out = tick(c)
+        for k, x in out.items():  # at trace time: the buffer is what the tick records
+            if (x.shape, x.dtype) != (buf[k].shape[:1] + buf[k].shape[2:], buf[k].dtype):
+                raise TypeError(f"trajectory field {k}: tick gives {x.shape} {x.dtype}")
         buf = jax.tree.map(lambda b, x: b.at[:, s].set(x), buf, out)
         return tree_where(live, nc, c), buf, s + 1
 
