@@ -9,8 +9,9 @@ is neither used nor touched):
 
 - ``python evaluate.py`` three times: --no-cache, then with an empty cache (the first run on a
   machine: it compiles and writes the cache), then again (the second run: it loads). Per run:
-  wall time, XLA programs (distinct compiles requested), seconds in XLA compile or cache load,
-  in tracing and in lowering, and cache hits.
+  wall time, programs (XLA compile requests: compiled, or loaded from the cache), seconds in
+  XLA compile or cache load, in tracing (nested traces counted in their parents too) and in
+  lowering, and cache hits and misses.
 - the Exp-3 SIM+RTA sweep of ``benchmarks/run.py`` (``measure_sweep``) twice: with an empty
   cache and again; each reports cold runs/min (the first sweep of the process, compile or
   cache load included) and warm runs/min (the same sweep again in the process).
@@ -44,7 +45,7 @@ def _child(argv: list[str]) -> int:
     """Run one entry point in this process with JAX's compile events counted."""
     import jax
 
-    stats = {"programs": 0, "cache_hits": 0, **{v: 0.0 for v in EVENTS.values()}}
+    stats = {"programs": 0, "cache_hits": 0, "cache_misses": 0, **{v: 0.0 for v in EVENTS.values()}}
 
     def on_duration(event, secs, **kw):
         if event in EVENTS:
@@ -55,6 +56,8 @@ def _child(argv: list[str]) -> int:
     def on_event(event, **kw):
         if event == "/jax/compilation_cache/cache_hits":
             stats["cache_hits"] += 1
+        elif event == "/jax/compilation_cache/cache_misses":
+            stats["cache_misses"] += 1
 
     jax.monitoring.register_event_duration_secs_listener(on_duration)
     jax.monitoring.register_event_listener(on_event)

@@ -1,7 +1,8 @@
 """Training throughput of `train.py --preset paper`: steps/s, compile time, time to 99.5%.
 
 Each configuration runs train.py in a fresh process with the persistent compilation cache
-disabled (cold compile, as a first run on a new machine), then reads its metrics.jsonl:
+disabled (cold compile, as a first run on a new machine), and with --cache both also with a
+warm cache (a second run of the same recipe), then reads its metrics.jsonl:
 
 - compile+first eval: wall time of the step-0 eval line (env reset, evaluator compile)
 - first epoch: wall between the step-0 line and the first trained eval (includes the
@@ -13,7 +14,7 @@ It also times `train.py --preset smoke` (the pipeline check the tests run) over
 --smoke-repeats fresh cold processes: median process wall and CPU seconds.
 
 Usage: python benchmarks/train_throughput.py [--timesteps N] [--devices 2 1] [--seeds 0]
-       [--smoke-repeats 3]
+       [--smoke-repeats 3] [--cache off|both]
 The machine may be shared: timings are lower bounds on what it can do; say so with them.
 """
 
@@ -33,10 +34,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_one(devices: int, seed: int, timesteps: int | None, out: Path) -> dict:
+def run_one(
+    devices: int, seed: int, timesteps: int | None, out: Path, cache: Path | None = None
+) -> dict:
+    """One fresh train.py process; cache: the persistent compilation cache's root (None: off)."""
     env = dict(os.environ)
     env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-    env["JAXSAT_CACHE_DIR"] = ""
+    env["JAXSAT_CACHE_DIR"] = "" if cache is None else str(cache)
     cmd = [sys.executable, str(ROOT / "train.py"), "--preset", "paper", "--seed", str(seed)]
     cmd += ["--out", str(out), "--final-episodes", "0"]
     if timesteps:
@@ -54,6 +58,7 @@ def run_one(devices: int, seed: int, timesteps: int | None, out: Path) -> dict:
     return {
         "devices": devices,
         "seed": seed,
+        "cache": "off" if cache is None else "warm",
         "steps": recs[-1]["step"],
         "process_wall_s": wall,
         "train_wall_s": recs[-1]["wall_s"],
@@ -92,6 +97,14 @@ def main() -> None:
     ap.add_argument("--devices", type=int, nargs="+", default=[2])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--smoke-repeats", type=int, default=3, help="0 skips the smoke timing")
+    ap.add_argument(
+        "--cache",
+        choices=("off", "both"),
+        default="off",
+        help="off: every process compiles (a first run on a new machine); both: also each "
+        "seed with a warm persistent compilation cache (primed by one extra run), the two "
+        "alternating so that load hits them alike",
+    )
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     rows = []
@@ -100,10 +113,16 @@ def main() -> None:
         for i in range(args.smoke_repeats):
             smoke.append(run_smoke(Path(tmp) / f"smoke{i}"))
             print(json.dumps({"smoke": smoke[-1]}), flush=True)
+        cache = Path(tmp) / "xla-cache"
         for d in args.devices:
+            if args.cache == "both":  # prime the cache (not reported)
+                run_one(d, args.seeds[0], args.timesteps, Path(tmp) / f"d{d}-prime", cache)
             for s in args.seeds:
-                rows.append(run_one(d, s, args.timesteps, Path(tmp) / f"d{d}-s{s}"))
-                print(json.dumps(rows[-1]), flush=True)
+                modes = [None] if args.cache == "off" else [None, cache]
+                for c in modes:
+                    tag = "off" if c is None else "warm"
+                    rows.append(run_one(d, s, args.timesteps, Path(tmp) / f"d{d}-s{s}-{tag}", c))
+                    print(json.dumps(rows[-1]), flush=True)
 
     def fmt(v, nd=1):
         return "-" if v is None else f"{v:.{nd}f}"
@@ -111,6 +130,7 @@ def main() -> None:
     hdr = (
         "devices",
         "seed",
+        "cache",
         "steps",
         "steady k steps/s",
         "compile s (est)",
@@ -126,6 +146,7 @@ def main() -> None:
                 [
                     str(r["devices"]),
                     str(r["seed"]),
+                    r["cache"],
                     f"{r['steps']:,}",
                     fmt(r["steady_sps"] and r["steady_sps"] / 1e3),
                     fmt(r["compile_s_est"]),
@@ -136,9 +157,23 @@ def main() -> None:
                 ]
             )
         )
+    if args.cache == "both":
+        for d in args.devices:
+            pairs = [
+                (a["time_to_995_s"], b["time_to_995_s"])
+                for a, b in zip(rows[::2], rows[1::2])
+                if a["devices"] == d and a["time_to_995_s"] and b["time_to_995_s"]
+            ]
+            if pairs:
+                ratios = [b / a for a, b in pairs]
+                print(
+                    f"time to 99.5%, warm cache / no cache, {d} device(s): median "
+                    f"{statistics.median(ratios):.2f} over {len(ratios)} seeds "
+                    f"({', '.join(f'{x:.2f}' for x in ratios)})"
+                )
     by_dev = {}
     for r in rows:
-        if r["steady_sps"]:
+        if r["steady_sps"] and r["cache"] == "off":
             by_dev.setdefault(r["devices"], []).append(r["steady_sps"])
     if len(by_dev) > 1:
         base = min(by_dev)
