@@ -68,11 +68,17 @@ def _worker_class(ray):
         """Computes chunks; keeps each group's program (and so its compiled code)."""
 
         def __init__(self):
+            from jaxsat.cli.entry import prepare_process
+
+            prepare_process()  # before jax is imported in this worker
             import jax
 
+            from jaxsat import compile_cache
             from jaxsat._compat import quiet_brax_import
 
             jax.config.update("jax_enable_x64", True)  # the J2 plant and the RTA QP
+            # this node's per-CPU cache folder: a cluster of mixed CPUs never shares programs
+            compile_cache.configure()
             quiet_brax_import()
             self.shared = {}
 
