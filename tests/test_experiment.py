@@ -175,3 +175,28 @@ def test_scenario_files_round_trip(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps({"name": "x", "agents": [], "colour": 1}))
     with pytest.raises(ValueError, match="colour"):
         load_scenario(tmp_path / "bad.json")
+
+
+def test_drawn_runs_are_the_table_runs():
+    """run_scenario_drawn: one pass when every run is drawn, else the first runs again; the
+    table's metrics and the drawn runs' are those of plain run_scenario (same keys)."""
+    from jaxsat.experiment import run_scenario_drawn
+    from jaxsat.plants import NoisyPlant
+
+    sc = experiment("exp1", "cw")
+    plant = NoisyPlant(accel_std=2e-3, pos_std=0.5)  # stochastic: runs differ
+    plain = run_scenario(sc, pd_policy, runs=3, seed=4, plant=plant)
+    assert len(set(np.round(plain["distance_m"], 6))) == 3
+    for figure_runs in (2, 3):
+        res, fig = run_scenario_drawn(
+            sc, pd_policy, runs=3, figure_runs=figure_runs, seed=4, plant=plant
+        )
+        assert "trajectory" not in res and fig["trajectory"]["t"].shape[0] == figure_runs
+        for k in ("distance_m", "delta_v", "time_s", "min_chief_distance_m", "max_speed"):
+            np.testing.assert_allclose(res[k], plain[k], rtol=1e-6, err_msg=k)
+            np.testing.assert_allclose(fig[k], plain[k][:figure_runs], rtol=1e-6, err_msg=k)
+        tr = fig["trajectory"]
+        for r in range(figure_runs):  # each drawn run ends where its table row says
+            alive = tr["running"][r].any(-1)
+            np.testing.assert_allclose(tr["t"][r][alive].max(), plain["time_s"][r], rtol=1e-6)
+            assert not tr["running"][r][alive.sum() :].any()  # the tail is not running
