@@ -82,9 +82,25 @@ def test_bad_config_is_refused_naming_the_culprit(change, needle):
 def test_rta_presets_are_factor_values():
     assert _cfg(rta="off").fixed_factors() == {"plant": "cw", "rta": False}
     assert _cfg(rta=False).rta == "off" and _cfg(rta=True).rta == "default"
-    assert _cfg(rta="default").fixed_factors() == {"plant": "cw", "rta": True}
-    pure = _cfg(rta="pure").fixed_factors()
-    assert pure == {"plant": "cw", "rta": True, "roundabout": False, "discrete_speed": False}
+    for name in ("pure", "default", "robust"):
+        fixed = _cfg(rta=name).fixed_factors()
+        assert fixed == {"plant": "cw", "rta": True, "rta_preset": name}
+
+
+def test_robust_preset_is_fitted_to_the_run_plant():
+    """The rare engine's robust filter is the sweep's: rta_params(plant, "robust") with the
+    run's plant timing (latency, jitter), not the plant's timing factors overwritten."""
+    from jaxsat.experiment import rta_params
+    from jaxsat.plants.registry import make_plant
+    from jaxsat.sweep.plan import plan
+
+    cfg = _cfg(rta="robust", plant="sim")
+    (group,) = plan(cfg.sweep_design(2))
+    plant, filt, _ = group.run(0)
+    want = rta_params(make_plant("sim"), "robust")
+    assert plant.timing.latency == make_plant("sim").timing.latency
+    assert filt.params.robust_mode and filt.params.latency == want.latency > 0
+    assert filt.params.jitter == want.jitter and filt.params.d_max == want.d_max
 
 
 def test_event_parsing_and_scores():

@@ -28,20 +28,11 @@ __all__ = [
 ]
 
 
-def _rta_presets():
-    from jaxsat.rta import RTAParams
+from jaxsat.rta.barriers import RTA_PRESETS as _FILTER_PRESETS  # noqa: E402
 
-    # name -> RTAParams factory (None: RTA off). A preset is applied as the RTAParams fields
-    # where it differs from the defaults, which are sweep factors; adding one is one line.
-    return {
-        "off": None,
-        "pure": RTAParams.pure,
-        "default": RTAParams,
-        "robust": RTAParams.robust,
-    }
-
-
-RTA_PRESETS = tuple(_rta_presets())
+#: "off" or a filter preset, applied as the sweep factor ``rta_preset`` (so the robust one is
+#: fitted to each run's plant: its period, latency, jitter and model-error bound)
+RTA_PRESETS = ("off", *_FILTER_PRESETS)
 #: presets named by SPEC 7 that this version does not have yet (why, for the error message)
 _NOT_YET: dict[str, str] = {}
 METHODS = ("mc", "ce", "search")
@@ -253,18 +244,10 @@ class RareConfig:
         return dict(self.search)
 
     def fixed_factors(self) -> dict:
-        """Every factor held constant: plant, rta on/off, the preset's RTAParams fields, [fixed]."""
-        from jaxsat.rta import RTAParams
-
+        """Every factor held constant: plant, rta on/off, the filter preset, [fixed]."""
         out = {"plant": self.plant, "rta": self.rta != "off"}
-        make = _rta_presets()[self.rta]
-        if make is not None:
-            base, preset = dataclasses.asdict(RTAParams()), dataclasses.asdict(make())
-            for k, v in preset.items():
-                if v != base[k]:
-                    if k not in FACTORS:
-                        raise _err(f"rta preset {self.rta!r}: field {k!r} is not a sweep factor")
-                    out[k] = v
+        if self.rta != "off":
+            out["rta_preset"] = self.rta
         out.update(dict(self.fixed))
         return out
 
