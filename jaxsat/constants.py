@@ -21,6 +21,7 @@ __all__ = [
     "DT",
     "OBS_POSITION_SCALE",
     "R_C",
+    "MAX_HILL_RANGE",
     "V_C",
     "A_C",
 ]
@@ -41,6 +42,10 @@ DEPUTY_MASS = 1.0  #: kg, deputy mass
 F_C = 1.0  #: N, per-axis thrust bound (thrust = F_C * action, action in [-1, 1])
 DT = 1.0  #: s, control period (policy step)
 OBS_POSITION_SCALE = 1000.0  #: m, observation position = (r - goal) / OBS_POSITION_SCALE
+#: m, the largest relative distance an input may set (positions, bounds, radii): 100 km,
+#: 1.5% of the chief's orbit radius, where the Hill-frame (CW) model the policy and the RTA
+#: use still holds. The RTA's ranges (r_c, v_c, ...) derive from it (jaxsat.rta.barriers).
+MAX_HILL_RANGE = 1.0e5
 
 # --- RTA limits (paper's table) -----------------------------------------------------------------
 R_C = 50.0  #: m, collision radius

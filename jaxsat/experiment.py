@@ -208,7 +208,9 @@ def run_scenario(
     """
     if runs < 1:
         raise ValueError(f"run_scenario: runs must be >= 1, got {runs}")
-    if keys is None and not (isinstance(seed, int) and 0 <= seed < 2**32):
+    if keys is None and (
+        isinstance(seed, bool) or not (isinstance(seed, int) and 0 <= seed < 2**32)
+    ):
         raise ValueError(f"run_scenario: seed must be an integer in [0, 2^32 - 1], got {seed!r}")
     plant = make_plant(scenario) if plant is None else plant
     rta = make_filter(scenario) if (rta is None and scenario.rta) else rta

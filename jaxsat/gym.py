@@ -65,22 +65,18 @@ def _check_action(action, shape) -> np.ndarray:
     return a
 
 
-def _task_options(options, dtype) -> tuple[np.ndarray, np.ndarray] | None:
+def _task_options(options, params: WaypointParams, shape=(3,)):
+    """reset(options={"start", "goal"}) -> (start, goal) arrays of the env's dtype, validated
+    by ``WaypointParams.check_task`` (finite, inside the position bound), or None."""
     if not options:
         return None
-    bad = set(options) - {"start", "goal"}
-    if bad or set(options) != {"start", "goal"}:
+    if not isinstance(options, dict) or set(options) != {"start", "goal"}:
         raise ValueError(
-            "reset options must be {'start': (3,), 'goal': (3,)} in m, got keys "
-            f"{sorted(options)}"
+            f"reset options must be {{'start': {shape}, 'goal': {shape}}} in m, got "
+            f"{sorted(options) if isinstance(options, dict) else options!r}"
         )
-    out = []
-    for k in ("start", "goal"):
-        v = np.asarray(options[k], dtype)
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
-            raise ValueError(f"reset option {k!r} must be 3 finite numbers (m), got {options[k]!r}")
-        out.append(v)
-    return out[0], out[1]
+    start, goal = params.check_task(options["start"], options["goal"], shape, "reset option")
+    return start.astype(params.dtype), goal.astype(params.dtype)
 
 
 class WaypointGymEnv(gymnasium.Env):
@@ -100,7 +96,7 @@ class WaypointGymEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
-        task = _task_options(options, self.env.params.dtype)
+        task = _task_options(options, self.env.params)
         self._state = self._reset(key) if task is None else self._reset_to(*task, key)
         info = {k: v.item() for k, v in _episode_info(self._state).items()}
         return np.asarray(self._state.obs, np.float32), info
@@ -154,16 +150,7 @@ class WaypointVectorEnv(VectorEnv):
         super().reset(seed=seed)
         self._key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
         if options:
-            bad = set(options) ^ {"start", "goal"}
-            if bad:
-                raise ValueError(f"reset options must be start and goal (N, 3), got {options}")
-            start = np.asarray(options["start"], self.env.params.dtype)
-            goal = np.asarray(options["goal"], self.env.params.dtype)
-            if start.shape != (self.num_envs, 3) or goal.shape != (self.num_envs, 3):
-                raise ValueError(
-                    f"reset options start and goal must have shape ({self.num_envs}, 3), got "
-                    f"{start.shape} and {goal.shape}"
-                )
+            start, goal = _task_options(options, self.env.params, (self.num_envs, 3))
             keys = jax.random.split(self._next_key(), self.num_envs)
             self._state = self._reset_to(start, goal, keys)
         else:

@@ -26,11 +26,19 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.constants import R_C
+from jaxsat.constants import DT, MAX_HILL_RANGE, R_C
+from jaxsat.loop import MAX_STEPS
 from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.rta.barriers import RTA_PRESETS  # preset names of [rta_params]
-from jaxsat.validation import check_positive, check_vector, read_mapping_file
+from jaxsat.validation import (
+    check_bool,
+    check_points,
+    check_positive,
+    check_vector,
+    describe,
+    load_input,
+)
 
 __all__ = [
     "AgentSpec",
@@ -39,6 +47,8 @@ __all__ = [
     "EXPERIMENTS",
     "RTA_PRESETS",
     "MAX_START_SPEED",
+    "MAX_AGENTS",
+    "MAX_WAYPOINTS",
     "experiment",
     "load_scenario",
 ]
@@ -47,6 +57,10 @@ PLANTS = PLANT_NAMES  # the plant registry's presets (jaxsat.plants.registry)
 
 #: Largest start speed a scenario accepts, m/s (far above the policy's ~8 m/s).
 MAX_START_SPEED = 50.0
+#: Most agents / waypoints per agent a scenario may hold (the start check and the RTA's rows
+#: are pairwise: 10,000 agents are 10^8 pairs; working memory is bounded by jaxsat.bounds).
+MAX_AGENTS = 10_000
+MAX_WAYPOINTS = 10_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,10 +114,13 @@ class Scenario:
             raise ValueError(f"{o}: plant must be one of {PLANTS}, got {self.plant!r}")
         if not isinstance(self.rta, bool):
             raise ValueError(f"{o}: rta must be true or false, got {self.rta!r}")
-        check_positive(o, "acceptance_radius", self.acceptance_radius)
-        check_positive(o, "waypoint_timeout", self.waypoint_timeout)
-        check_positive(o, "position_bound", self.position_bound)
-        check_positive(o, "keep_out_radius", self.keep_out_radius, allow_zero=True)
+        check_positive(o, "position_bound", self.position_bound, hi=MAX_HILL_RANGE)
+        check_positive(o, "acceptance_radius", self.acceptance_radius, hi=self.position_bound)
+        # the longest run (every task timing out) must fit jaxsat.loop's step limit at DT
+        check_positive(o, "waypoint_timeout", self.waypoint_timeout, hi=MAX_STEPS * DT / 1.25)
+        check_positive(
+            o, "keep_out_radius", self.keep_out_radius, allow_zero=True, hi=MAX_HILL_RANGE
+        )
         cfg = self.rta_config
         if isinstance(cfg, dict):
             cfg = tuple(sorted(cfg.items()))
@@ -116,28 +133,29 @@ class Scenario:
         normalize_field(self, "agents", agents)
         if not agents:
             raise ValueError(f"{o}: agents must hold at least one deputy")
+        if len(agents) > MAX_AGENTS:
+            raise ValueError(f"{o}: {len(agents):,} agents is more than {MAX_AGENTS:,}")
         b = self.position_bound
         for i, a in enumerate(agents, start=1):
-            for j, w in enumerate((a.start,) + a.waypoints):
-                if max(abs(v) for v in w) > b:
-                    what = "start" if j == 0 else f"waypoint {j}"
-                    raise ValueError(
-                        f"{o}: agent {i} {what} {list(w)} is out of bounds "
-                        f"(|x|, |y|, |z| <= {b:g} m)"
-                    )
+            far = np.max(np.abs(np.array((a.start,) + a.waypoints)), axis=1) > b
+            if far.any():
+                j = int(np.argmax(far))
+                what = "start" if j == 0 else f"waypoint {j}"
+                w = ((a.start,) + a.waypoints)[j]
+                raise ValueError(
+                    f"{o}: agent {i} {what} {list(w)} is out of bounds (|x|, |y|, |z| <= {b:g} m)"
+                )
         radius, what = self.keep_out_radius, f"keep_out_radius = {self.keep_out_radius:g} m"
         if self.rta and rta_p.r_c > radius:
             radius, what = rta_p.r_c, f"the RTA's r_c = {rta_p.r_c:g} m ([rta_params])"
-        pts = [np.zeros(3)] + [np.asarray(a.start) for a in agents]
-        for i in range(len(pts)):
-            for j in range(i + 1, len(pts)):
-                d = float(np.linalg.norm(pts[i] - pts[j]))
-                if d < radius:
-                    who = "the chief" if i == 0 else f"agent {i}"
-                    raise ValueError(
-                        f"{o}: agent {j} starts {d:.1f} m from {who}, inside the keep-out radius "
-                        f"({what})"
-                    )
+        pts = np.concatenate([np.zeros((1, 3)), np.array([a.start for a in agents])])
+        close = check_points(pts, radius)  # vectorized: 10,000 agents in well under a second
+        if close is not None:
+            i, j, d = close
+            who = "the chief" if i == 0 else f"agent {i}"
+            raise ValueError(
+                f"{o}: agent {j} starts {d:.1f} m from {who}, inside the keep-out radius ({what})"
+            )
 
     def rta_settings(self) -> tuple[str, dict]:
         """(preset name, RTAParams fields) of this scenario's filter: ``rta_config``'s preset
@@ -205,6 +223,10 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict) -> Scenario:
+        """A Scenario from the file format's mapping, types checked strictly: numbers are
+        numbers (a bool or a string is refused, not converted), flags are true/false."""
+        if not isinstance(d, dict):
+            raise ValueError(f"Scenario: the top level must be a mapping, got {describe(d)}")
         d = dict(d)
         if "rta_params" in d:
             rp = d.pop("rta_params")
@@ -219,30 +241,21 @@ class Scenario:
             )
         if "agents" not in d or "name" not in d:
             raise ValueError("Scenario: 'name' and 'agents' are required")
-        agents = []
-        for i, a in enumerate(d["agents"], start=1):
-            if not isinstance(a, dict):
-                raise ValueError(f"Scenario: agent {i} must be a mapping, got {a!r}")
-            fields = {"start", "waypoints", "emulated", "start_velocity"}
-            bad = set(a) - fields
-            if bad:
-                raise ValueError(
-                    f"Scenario: agent {i} has unknown field(s) {sorted(bad)}; known: "
-                    f"{sorted(fields)}"
-                )
-            if "start" not in a or "waypoints" not in a:
-                raise ValueError(f"Scenario: agent {i} needs 'start' and 'waypoints'")
-            em = a.get("emulated", True)
-            if not isinstance(em, bool):
-                raise ValueError(f"Scenario: agent {i} emulated must be true or false, got {em!r}")
-            agents.append(
-                AgentSpec(
-                    tuple(a["start"]),
-                    tuple(map(tuple, a["waypoints"])),
-                    em,
-                    tuple(a.get("start_velocity", (0.0, 0.0, 0.0))),
-                )
+        if not isinstance(d["name"], str) or not d["name"].strip():
+            raise ValueError(
+                f"Scenario: name must be a non-empty string, got {describe(d['name'])}"
             )
+        if not isinstance(d["agents"], list) or not d["agents"]:
+            raise ValueError(
+                f"Scenario: agents must be a non-empty list of agent tables, got "
+                f"{describe(d['agents'])}"
+            )
+        if len(d["agents"]) > MAX_AGENTS:
+            raise ValueError(
+                f"Scenario: {len(d['agents']):,} agents is more than the {MAX_AGENTS:,} a "
+                "scenario may have"
+            )
+        agents = [_agent_from_dict(i, a) for i, a in enumerate(d["agents"], start=1)]
         return cls(**{**d, "agents": tuple(agents)})
 
     def to_dict(self) -> dict:
@@ -252,9 +265,43 @@ class Scenario:
         return d
 
 
+def _agent_from_dict(i: int, a) -> AgentSpec:
+    """Agent i (1-based) of a scenario file: start, waypoints, emulated, start_velocity."""
+    if not isinstance(a, dict):
+        raise ValueError(f"Scenario: agent {i} must be a mapping, got {describe(a)}")
+    fields = {"start", "waypoints", "emulated", "start_velocity"}
+    bad = set(a) - fields
+    if bad:
+        raise ValueError(
+            f"Scenario: agent {i} has unknown field(s) {sorted(bad)}; known: {sorted(fields)}"
+        )
+    if "start" not in a or "waypoints" not in a:
+        raise ValueError(f"Scenario: agent {i} needs 'start' and 'waypoints'")
+    wps = a["waypoints"]
+    if not isinstance(wps, list) or not wps or not all(isinstance(w, list) for w in wps):
+        raise ValueError(
+            f"Scenario: agent {i} waypoints must be a non-empty list of [x, y, z] lists (m), "
+            f"got {describe(wps)}"
+        )
+    if len(wps) > MAX_WAYPOINTS:
+        raise ValueError(
+            f"Scenario: agent {i} has {len(wps):,} waypoints, more than the {MAX_WAYPOINTS:,} "
+            "an agent may have"
+        )
+    try:
+        return AgentSpec(
+            a["start"],
+            tuple(wps),
+            check_bool("AgentSpec", "emulated", a.get("emulated", True)),
+            a.get("start_velocity", (0.0, 0.0, 0.0)),
+        )
+    except ValueError as e:
+        raise ValueError(f"Scenario: agent {i}: {e}") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
-    """Scenario from a .json, .toml or .yaml/.yml file."""
-    return Scenario.from_dict(read_mapping_file(path, "scenario file"))
+    """Scenario from a .json, .toml or .yaml/.yml file (errors name the file)."""
+    return load_input(path, "scenario file", Scenario.from_dict)
 
 
 # --- the paper's three experiments (SPEC section 6) -------------------------------------------

@@ -50,8 +50,8 @@ def main(argv=None) -> int:
 
     import jaxsat
     from jaxsat.rare import RareConfig, clopper_pearson, parse_event, run_rare
-    from jaxsat.rare.cli import _jsonable
     from jaxsat.rare.figure import rare_figure
+    from jaxsat.validation import jsonable as _jsonable
     from jaxsat.validation import read_mapping_file
 
     policy = jaxsat.load_policy()

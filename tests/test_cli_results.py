@@ -125,11 +125,26 @@ def _nan_policy(tmp_path) -> Path:
     return p
 
 
-def test_nan_policy_exits_3_naming_the_metric(files, tmp_path, capsys):
-    pol = _nan_policy(tmp_path)
+def _nan_actions(obs):
+    """A policy whose actions are NaN (module level: a stable static jit argument)."""
+    import jax.numpy as jnp
+
+    return jnp.full(obs.shape[:-1] + (3,), jnp.nan, jnp.float32)
+
+
+def test_nan_policy_exits_3_naming_the_metric(files, tmp_path, capsys, monkeypatch):
+    import jaxsat
+
     out = tmp_path / "r"
     args = ["scenario", str(files / "one.toml"), "--runs", "2", "--no-figures", "--out", str(out)]
-    rc = evaluate.main([*args, "--policy", str(pol)])
+    # a policy directory with NaN weights is refused at load (issue 14): exit 2, named
+    rc = evaluate.main([*args, "--policy", str(_nan_policy(tmp_path))])
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert rc == 2 and len(err) == 1 and "non-finite" in err[0] and "nan_policy" in err[0]
+    assert not out.exists()
+    # a policy that loads but acts NaN at run time: exit 3 naming the metric
+    monkeypatch.setattr(jaxsat, "load_policy", lambda path=None: _nan_actions)
+    rc = evaluate.main(args)
     cap = capsys.readouterr()
     assert rc == 3
     err = [ln for ln in cap.err.splitlines() if ln.strip()]

@@ -52,7 +52,7 @@ def _cfg(**kw):
         ({"event": "max_speed => 3"}, "is not '<metric> <op> <threshold>'"),
         ({"event": "max_speed > fast"}, "threshold 'fast' is not a number"),
         ({"event": []}, "event: empty list"),
-        ({"budget": 0}, "budget must be an integer >= 1"),
+        ({"budget": 0}, "budget must be an integer in [1, 2,147,483,647], got 0"),
         ({"rta": "fast"}, "rta must be one of off, pure, default, robust"),
         ({"plant": "mars"}, "'plant': level 'mars'"),
         ({"colour": 1}, "unknown key(s) ['colour']"),

@@ -87,7 +87,7 @@ def _with(**kw):
         (_with(f_jitter={"min": 0.0, "max": 0.1, "num": 2, "step": 1}), "'jitter': unknown key"),
         (_with(colour="red"), "unknown key(s) ['colour']"),
         (_with(design="random"), "needs samples"),
-        (_with(replicates=0), "replicates must be an integer >= 1"),
+        (_with(replicates=0), "replicates must be an integer in [1, 2,147,483,647], got 0"),
         (_with(scenario="nowhere.toml"), "scenario 'nowhere.toml'"),
         # values that are well typed but out of the target's range name the factor too
         (_with(f_latency=[2.0]), "latency = 2.0"),

@@ -139,7 +139,41 @@ def test_resume_continues_step_count(smoke_run, tmp_path):
     assert steps[-1] == cfg.total_steps
     meta = json.loads((copy / "policy" / "policy.json").read_text())
     assert meta["steps"] == cfg.total_steps
+    assert meta["preset"] == "smoke"  # the run's own preset, not the flag's default
     assert json.loads((copy / "run.json").read_text())["segments"] == 2
+
+
+def test_resume_falls_back_past_a_damaged_checkpoint_and_locks_the_run(smoke_run, tmp_path):
+    from jaxsat.locks import LockedError
+    from jaxsat.training.rundir import open_run
+
+    run, _ = smoke_run
+    copy = tmp_path / "damaged"
+    shutil.copytree(run, copy)
+    cks = ck.list_checkpoints(copy / "checkpoints")
+    assert len(cks) >= 2
+
+    def damage(step_dir):
+        for f in step_dir.rglob("*"):
+            if f.is_file() and f.name not in (ck.COMPLETE_FILE, ck.NETWORK_FILE):
+                f.write_bytes(b"\x00garbage")
+
+    damage(cks[-1][1])
+    logs = []
+    r = open_run(PRESETS["smoke"], copy, resume=True, log=logs.append)
+    try:
+        assert r.restore == cks[-2][1] and r.start_step == cks[-2][0]
+        assert any("damaged" in m for m in logs) and any("falling back" in m for m in logs)
+        with pytest.raises(LockedError, match=f"pid {os.getpid()}"):
+            open_run(PRESETS["smoke"], copy, resume=True, log=logs.append)  # a second trainer
+    finally:
+        r.lock.release()
+    for _, p in cks:
+        damage(p)
+    p = _run_train(["--resume", str(copy), "--final-episodes", "0"])
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr[-3000:]
+    assert "no complete checkpoint loads" in lines[-1] and str(cks[-1][1]) in lines[-1]
 
 
 def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):

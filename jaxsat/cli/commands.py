@@ -14,6 +14,7 @@ from jaxsat.cli.common import (
     _rerun_hint,
     _State,
     _write_json,
+    max_memory,
 )
 from jaxsat.cli.output import (
     check_file_target,
@@ -45,6 +46,10 @@ def cmd_baseline(args) -> int:
     from jaxsat.baseline import exp1_legs, format_baseline, run_baseline
 
     policy = jaxsat.load_policy(args.policy)
+    from jaxsat.bounds import BASELINE_TRIAL_BYTES, check_memory
+
+    need = args.trials * BASELINE_TRIAL_BYTES
+    check_memory(f"baseline --trials {args.trials:,}", need, max_memory(args), "lower --trials")
     t0 = time.perf_counter()
     res = run_baseline(policy, trials=args.trials, seed=args.seed)
     legs = exp1_legs(policy)
@@ -134,6 +139,12 @@ def cmd_scenario(args) -> int:
     from jaxsat.report.figures import plot_run
 
     policy = jaxsat.load_policy(args.policy)
+    from jaxsat.bounds import check_scenario_job
+
+    figure_runs = min(args.runs, args.figure_runs) if (not args.no_figures or args.figure) else 0
+    check_scenario_job(
+        sc, make_plant(sc), args.runs, figure_runs, max_memory(args), f"scenario {sc.name!r}"
+    )
     out, root = _folder(args, f"scenario-{sc.name}")
     write_manifest(
         out,

@@ -6,6 +6,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from jaxsat.cli.output import (
     prepare_out,
 )
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
+from jaxsat.validation import jsonable
 
 EXPERIMENT_NAMES = ("exp1", "exp2", "exp3")
 
@@ -31,21 +33,50 @@ def _positive_int(name):
     return parse
 
 
-def _jsonable(x):
-    """Replace non-finite floats by None (strict JSON) recursively."""
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
+def _seed(s):
+    """--seed: an integer in [0, 2^32 - 1] (the PRNG seeds' range)."""
+    try:
+        v = int(s)
+    except ValueError:
+        v = None
+    if v is None or not 0 <= v <= 2**32 - 1:
+        raise argparse.ArgumentTypeError(f"--seed must be an integer in [0, 2^32 - 1], got {s!r}")
+    return v
+
+
+def _memory(s):
+    """--max-memory: a size (8G, 512M, bytes)."""
+    from jaxsat.bounds import parse_memory
+
+    try:
+        return parse_memory(s)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def add_bounds_options(p) -> None:
+    """--max-memory SIZE: refuse a job whose estimated working memory exceeds it."""
+    p.add_argument(
+        "--max-memory",
+        type=_memory,
+        default=None,
+        metavar="SIZE",
+        help="refuse, before computing, a job whose estimated working memory exceeds SIZE "
+        "(8G, 512M; default: half of this machine's memory)",
+    )
+
+
+def max_memory(args) -> int:
+    from jaxsat.bounds import default_max_memory
+
+    v = getattr(args, "max_memory", None)
+    return default_max_memory() if v is None else v
 
 
 def _write_json(path, data):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_jsonable(data), indent=2, allow_nan=False))
+    path.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
     return path
 
 
@@ -181,3 +212,46 @@ def _nonfinite_exit(results: dict) -> int:
         return 0
     print("evaluate.py: non-finite results: " + "; ".join(bad), file=sys.stderr)
     return 3
+
+
+def _interrupted_line() -> str:
+    return f"evaluate.py: interrupted; kept: {_PROGRESS['kept']}; {_PROGRESS['resume']}"
+
+
+def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
+    """Ctrl-C in run/scenario/baseline: one line, exit 130 at once. A KeyboardInterrupt can be
+    swallowed (raised inside a gc callback it is only printed as 'Exception ignored'), so
+    these commands leave by os._exit; everything they keep is already on disk."""
+    try:
+        sys.stdout.flush()
+    except Exception:
+        pass
+    print(_interrupted_line(), file=sys.stderr, flush=True)
+    os._exit(130)
+
+
+def _one_line(e: Exception) -> str:
+    """An error as one line; an OS error as 'PATH: reason'."""
+    if isinstance(e, OSError) and e.filename is not None and e.strerror:
+        return f"cannot use {e.filename}: {e.strerror}"
+    return " ".join(str(e).split())
+
+
+def no_cache(p) -> None:
+    from jaxsat.compile_cache import add_option  # imports no jax
+
+    add_option(p)
+
+
+def configure_jax(args=None) -> None:
+    """Process setup, before any compute: float64 for the SIM plant's ECI propagation and the
+    RTA quadratic program (JAX's 64-bit mode; the policy stays float32), the persistent
+    compilation cache (``jaxsat.compile_cache``) unless --no-cache, quiet brax import."""
+    import jax
+
+    from jaxsat import compile_cache
+    from jaxsat._compat import quiet_brax_import
+
+    jax.config.update("jax_enable_x64", True)
+    compile_cache.configure(enabled=not getattr(args, "no_cache", False))
+    quiet_brax_import()

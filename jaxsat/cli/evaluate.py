@@ -19,7 +19,6 @@ Installed as jaxsat-evaluate; evaluate.py in a checkout is the same program.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import threading
@@ -35,19 +34,26 @@ from jaxsat.cli.commands import (
     cmd_sweep,
 )
 from jaxsat.cli.common import (
-    _PROGRESS,
     EXPERIMENT_NAMES,
     _argv_line,
+    _exit_on_sigint,
     _folder,
+    _interrupted_line,
     _nonfinite_exit,
+    _one_line,
     _plant_presets,
     _positive_int,
     _rerun_hint,
+    _seed,
     _State,
     _write_json,
     _write_results_csv,
+    add_bounds_options,
     baseline_metrics,
+    configure_jax,
     interaction_check,
+    max_memory,
+    no_cache,
 )
 from jaxsat.cli.output import (
     check_file_target,
@@ -55,6 +61,7 @@ from jaxsat.cli.output import (
     update_latest,
     write_manifest,
 )
+from jaxsat.cli.parser import OneLineParser
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 
 
@@ -62,6 +69,7 @@ def cmd_run(args) -> int:
     check_file_target(args.json, args.overwrite)
     import jaxsat
     from jaxsat.baseline import run_baseline
+    from jaxsat.bounds import check_scenario_job
     from jaxsat.experiment import (
         make_filter,
         make_plant,
@@ -74,6 +82,12 @@ def cmd_run(args) -> int:
     from jaxsat.scenarios import experiment
 
     policy = jaxsat.load_policy(args.policy)
+    for e in args.experiments:  # bounds before any output or compile
+        for p in args.plants:
+            sc, runs = experiment(e, p), 1 if p == "cw" else args.runs
+            fig = 0 if args.no_figures else min(runs, args.figure_runs)
+            what = f"{e} on {p} with --runs {args.runs}"
+            check_scenario_job(sc, make_plant(sc), runs, fig, max_memory(args), what)
     what = "run"
     if list(args.experiments) != list(EXPERIMENT_NAMES) or list(args.plants) != list(PLANT_NAMES):
         what = "run-" + "-".join([*args.experiments, *args.plants])
@@ -174,7 +188,7 @@ def cmd_run(args) -> int:
     return _nonfinite_exit(results)
 
 
-class _Parser(argparse.ArgumentParser):
+class _Parser(OneLineParser):
     """Top-level parser whose --help also lists the default command's (run's) options."""
 
     run_parser: argparse.ArgumentParser | None = None
@@ -210,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
             help="exported policy folder, training run folder or a shipped policy's name "
             "(default: the shipped ll_ppo)",
         )
-        p.add_argument("--seed", type=int, default=0, help="Monte Carlo seed (default 0)")
+        p.add_argument("--seed", type=_seed, default=0, help="Monte Carlo seed (default 0)")
+        add_bounds_options(p)
         p.add_argument(
             "--json", default=None, metavar="PATH", help="also write the results to this file"
         )
@@ -330,6 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_ray_options(w)
     add_rta_option(w)
     no_cache(w)
+    add_bounds_options(w)
     w.set_defaults(fn=cmd_sweep)
 
     q = sub.add_parser(
@@ -347,44 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--policy", default=None, help="policy directory (default: the shipped one)")
     add_ray_options(q)
     no_cache(q)
+    add_bounds_options(q)
     q.set_defaults(fn=cmd_rare)
     return ap
-
-
-def no_cache(p) -> None:
-    from jaxsat.compile_cache import add_option  # imports no jax
-
-    add_option(p)
-
-
-def configure_jax(args=None) -> None:
-    """Process setup, before any compute: float64 for the SIM plant's ECI propagation and the
-    RTA quadratic program (JAX's 64-bit mode; the policy stays float32), the persistent
-    compilation cache (``jaxsat.compile_cache``) unless --no-cache, quiet brax import."""
-    import jax
-
-    from jaxsat import compile_cache
-    from jaxsat._compat import quiet_brax_import
-
-    jax.config.update("jax_enable_x64", True)
-    compile_cache.configure(enabled=not getattr(args, "no_cache", False))
-    quiet_brax_import()
-
-
-def _interrupted_line() -> str:
-    return f"evaluate.py: interrupted; kept: {_PROGRESS['kept']}; {_PROGRESS['resume']}"
-
-
-def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
-    """Ctrl-C in run/scenario/baseline: one line, exit 130 at once. A KeyboardInterrupt can be
-    swallowed (raised inside a gc callback it is only printed as 'Exception ignored'), so
-    these commands leave by os._exit; everything they keep is already on disk."""
-    try:
-        sys.stdout.flush()
-    except Exception:
-        pass
-    print(_interrupted_line(), file=sys.stderr, flush=True)
-    os._exit(130)
 
 
 def main(argv=None) -> int:
@@ -405,8 +386,8 @@ def main(argv=None) -> int:
             previous = signal.signal(signal.SIGINT, handler)
         configure_jax(args)
         return args.fn(args)
-    except (ValueError, FileNotFoundError) as e:
-        print(f"evaluate.py: error: {e}", file=sys.stderr)
+    except (ValueError, OSError) as e:  # bad input; an output that cannot be written
+        print(f"evaluate.py: error: {_one_line(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(_interrupted_line(), file=sys.stderr)

@@ -88,6 +88,22 @@ def check_file_target(path: str | Path | None, overwrite: bool, option: str = "-
         raise OutputError(f"{option} {p} is a folder; give a file name")
     if p.exists() and not overwrite:
         raise OutputError(f"{option} {p} exists; choose another name or pass --overwrite")
+    check_writable(p.parent, option)
+
+
+def check_writable(folder: Path, option: str) -> None:
+    """Refuse, before anything runs, a target whose folder (or the nearest existing ancestor,
+    where it would be created) cannot be written: a probe file is created and removed."""
+    import tempfile
+
+    d = Path(folder) if str(folder) else Path(".")
+    while not d.exists() and d != d.parent:
+        d = d.parent
+    try:
+        with tempfile.NamedTemporaryFile(dir=d, prefix=".jaxsat-probe-"):
+            pass
+    except OSError as e:
+        raise OutputError(f"{option}: cannot write in {d}: {e.strerror or e}") from None
 
 
 def _slug(s: str) -> str:
@@ -205,8 +221,16 @@ def make_manifest(
 
 
 def write_manifest(folder: str | Path, manifest: dict) -> Path:
+    """manifest.json, atomically: a failed write (disk full) leaves no manifest behind, so
+    the folder does not count as holding results and the next run may use it."""
     p = Path(folder) / "manifest.json"
-    p.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
+    tmp = p.with_name(".manifest.json.tmp")
+    try:
+        tmp.write_text(json.dumps(manifest, indent=2, default=str) + "\n")
+        os.replace(tmp, p)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     return p
 
 

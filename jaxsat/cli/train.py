@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from jaxsat import compile_cache  # imports no jax
+from jaxsat.cli.parser import OneLineParser
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
@@ -65,7 +66,7 @@ def _device_count() -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="train.py",
         description="Train the low-level waypoint policy with Brax PPO (SPEC section 4).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -74,8 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        default="paper",
-        help="hyperparameter preset (default: paper, the shipped recipe)",
+        default=None,
+        help="hyperparameter preset (default: paper, the shipped recipe; a resumed run keeps "
+        "the one it was started with)",
     )
     p.add_argument(
         "--timesteps",
@@ -195,7 +197,7 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
     _check_args(parser, args, devices)
     try:
         cfg = get_preset(
-            args.preset,
+            args.preset or "paper",
             num_timesteps=args.timesteps,
             num_envs=args.num_envs,
             num_evals=args.num_evals,
@@ -293,6 +295,8 @@ def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.preset is None and args.resume is None:
+        args.preset = "paper"
     configure_process()
     devices = _device_count()
     plan = _plan(parser, args, devices)
@@ -318,9 +322,10 @@ def main(argv=None) -> int:
             seed=args.seed,
             env_params=env_params,
             resume=args.resume is not None,
+            preset=args.preset,
         )
-    except (RunError, ck.CheckpointError) as e:
-        print(f"train.py: error: {e}", file=sys.stderr)
+    except (RunError, ValueError, OSError) as e:  # CheckpointError, LockedError: ValueErrors
+        print(f"train.py: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(
@@ -335,6 +340,8 @@ def main(argv=None) -> int:
         print("train.py: nothing trained and no checkpoint to export", file=sys.stderr)
         return 1
 
+    args.preset = info.get("preset", args.preset)  # a resumed run keeps its own preset
+    # (None: a run started before run.json recorded it, resumed without --preset)
     final_eps = args.final_episodes
     if final_eps is None:
         final_eps = 64 if args.preset == "smoke" else 2000

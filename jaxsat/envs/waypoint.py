@@ -25,7 +25,14 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 from flax import struct
 
-from jaxsat.constants import DEPUTY_MASS, DT, F_C, N_DEFAULT, OBS_POSITION_SCALE
+from jaxsat.constants import (
+    DEPUTY_MASS,
+    DT,
+    F_C,
+    MAX_HILL_RANGE,
+    N_DEFAULT,
+    OBS_POSITION_SCALE,
+)
 from jaxsat.loop import ClosedLoop, Controller, LoopState, policy_input
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant
@@ -64,14 +71,15 @@ class WaypointParams:
             check_positive(o, f, getattr(self, f))
         for f in ("alpha", "beta", "nu", "eta", "success_bonus", "step_cost"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
-        if not (isinstance(self.speed_cap, (int, float)) and self.speed_cap > 0):
+        cap = self.speed_cap
+        if isinstance(cap, bool) or not (isinstance(cap, (int, float)) and cap > 0):
             raise ValueError(f"{o}.speed_cap must be a number in (0, inf], got {self.speed_cap!r}")
         check_positive(o, "sample_half_width", self.sample_half_width)
         check_positive(o, "obs_position_scale", self.obs_position_scale)
         scale = check_vector(o, "start_scale", self.start_scale, (3,))
         if not (scale > 0).all():
             raise ValueError(f"{o}.start_scale entries must be > 0, got {self.start_scale!r}")
-        check_positive(o, "position_bound", self.position_bound)
+        check_positive(o, "position_bound", self.position_bound, hi=MAX_HILL_RANGE)
         reach = float(scale.max()) * self.sample_half_width
         if self.position_bound <= reach:
             raise ValueError(
@@ -88,6 +96,17 @@ class WaypointParams:
             raise ValueError(f"{o}.max_time must be >= dt = {self.dt}, got {self.max_time!r}")
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"{o}.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+
+    def check_task(self, start, goal, shape=(3,), owner="WaypointEnv.reset_to"):
+        """An explicit episode's start and goal (m), validated: real, finite, of `shape` and
+        inside the episode's box |x|, |y|, |z| <= position_bound (a start outside it ends the
+        episode at once; observations stay inside the gym adapters' observation_space).
+        Returns them as float64 arrays; ValueError names the argument and the range."""
+        b = self.position_bound
+        out = []
+        for name, v in (("start", start), ("goal", goal)):
+            out.append(check_vector(owner, name, v, shape, bound=b))
+        return out[0], out[1]
 
     @property
     def max_steps(self) -> int:
@@ -166,7 +185,12 @@ class WaypointEnv(Env):
         return self.reset_to(start, goal, k_plant)
 
     def reset_to(self, start: jax.Array, goal: jax.Array, key: jax.Array) -> State:
-        """Episode from a given start position (velocity 0) and goal, both (3,) m."""
+        """Episode from a given start position (velocity 0) and goal, both (3,) m.
+
+        Concrete inputs are validated (``WaypointParams.check_task``: finite, inside the
+        position bound); under jit/vmap the caller validates (the gym adapters do)."""
+        if not any(isinstance(x, jax.core.Tracer) for x in (start, goal)):
+            self.params.check_task(start, goal)
         dt = self._dtype
         start = jnp.asarray(start, dt)
         goal = jnp.asarray(goal, dt)

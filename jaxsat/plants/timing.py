@@ -26,6 +26,8 @@ from jaxsat.validation import check_positive, check_range
 
 __all__ = ["Timing", "timed_tick"]
 
+#: Most plant substeps per policy tick (the integrator's inner loop is unrolled by count)
+MAX_SUBSTEPS = 10_000
 _EPS = 1e-9  # relative slack so that 1.0 / 0.1 counts as 10 substeps, not 11
 
 
@@ -58,6 +60,13 @@ class Timing:
         self._derive(
             "n_new", max(1, _ceil_div(self.period + self.jitter - self.latency, self.substep))
         )
+        n = self.n_hold + self.n_new
+        if n > MAX_SUBSTEPS:
+            raise ValueError(
+                f"Timing.substep = {self.substep:g} s is {n:,} plant substeps per tick of up to "
+                f"{self.period + self.jitter:g} s, more than the {MAX_SUBSTEPS:,} a tick may take: "
+                f"substep must be >= {(self.period + self.jitter) / (MAX_SUBSTEPS - 2):.3g} s"
+            )
 
     def draw_duration(self, key, dtype=jnp.float64) -> jax.Array:
         """Tick duration T_k = period + jitter * U(-1, 1) -> () s (exactly period at jitter 0)."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -12,23 +11,12 @@ import numpy as np
 
 from jaxsat.rare.config import load_rare_config
 from jaxsat.rare.engine import run_rare
+from jaxsat.validation import jsonable
 
 
 def _default_out(name: str) -> Path:
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
     return Path("results") / f"rare_{safe}"
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        x = x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def format_summary(s: dict) -> str:
@@ -67,22 +55,46 @@ def main(args) -> int:
     """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy,
     args.ray / args.ray_workers (the sweep engine's chunks as Ray tasks)."""
     import jaxsat
+    from jaxsat.bounds import check_sweep_bounds
+    from jaxsat.cli.output import check_writable
     from jaxsat.sweep.cli import make_executor, report_interrupt
+    from jaxsat.sweep.plan import plan
     from jaxsat.sweep.store import _policy_fingerprint
 
     cfg = load_rare_config(args.config)
+    for opt, target in (("--json", args.json), ("--figure", args.figure)):
+        if target is not None:
+            check_writable(Path(target).parent, opt)
+    # every factor value at the perturbations' centres, validated before any output
+    try:
+        plan(cfg.sweep_design(1), cfg.points(np.array([[p.a for p in cfg.perturb]], np.float64)))
+    except ValueError as e:
+        raise ValueError(f"rare-event config {args.config}: {e}") from None
+    ce = cfg.ce_opts  # the largest single sweep of the method: bounds before any output
+    stage = {
+        "mc": cfg.budget,
+        "ce": max(ce["runs_per_level"], ce["final_runs"] or 0),
+    }.get(cfg.method, cfg.search_opts["restarts"])
+    check_sweep_bounds(
+        cfg.sweep_design(stage), cfg.chunk or cfg.block, getattr(args, "max_memory", None)
+    )
     out = None if args.out == "-" else Path(args.out) if args.out else _default_out(cfg.name)
     policy = jaxsat.load_policy(args.policy)
     executor = make_executor(args)  # a bad --ray fails before any output
-    print(
+    banner = (  # printed once the results directory is open (a refused one is one line)
         f"rare {cfg.name}: method {cfg.method}, event {cfg.event}, budget {cfg.budget:,} runs, "
-        f"factors {', '.join(cfg.factor_names)} -> {out or 'memory'}",
-        file=sys.stderr,
+        f"factors {', '.join(cfg.factor_names)} -> {out or 'memory'}"
     )
     t0 = time.perf_counter()
     try:
         res = run_rare(
-            cfg, policy, out, policy_id=_policy_fingerprint(args.policy), executor=executor
+            cfg,
+            policy,
+            out,
+            policy_id=_policy_fingerprint(args.policy),
+            executor=executor,
+            max_memory=getattr(args, "max_memory", None),
+            banner=banner,
         )
     except KeyboardInterrupt:
         return report_interrupt(out)
@@ -95,7 +107,7 @@ def main(args) -> int:
     if args.json:
         p = Path(args.json)
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(_jsonable(s), indent=2, allow_nan=False))
+        p.write_text(json.dumps(jsonable(s), indent=2, allow_nan=False))
         print(f"wrote {p}")
     if args.figure:
         from jaxsat.rare.figure import rare_figure

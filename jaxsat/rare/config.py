@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.sweep.design import SweepDesign, _check_value
+from jaxsat.sweep.design import MAX_DESIGN_POINTS, SweepDesign, _check_value
 from jaxsat.sweep.factors import FACTORS
-from jaxsat.validation import read_mapping_file
+from jaxsat.validation import describe, load_input
 
 __all__ = [
     "RTA_PRESETS",
@@ -126,13 +126,13 @@ class RareConfig:
         if method not in METHODS:
             raise _err(f"method must be one of {', '.join(METHODS)}, got {method!r}")
 
-        def posint(k, v, lo=1):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise _err(f"{k} must be an integer >= {lo}, got {v!r}")
+        def posint(k, v, lo=1, hi=2**31 - 1):
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise _err(f"{k} must be an integer in [{lo}, {hi:,}], got {describe(v)}")
             return v
 
         budget = posint("budget", d["budget"])
-        seed = posint("seed", d.get("seed", 0), lo=0)
+        seed = posint("seed", d.get("seed", 0), lo=0, hi=2**32 - 1)
         block = posint("block", d.get("block", 512))
         chunk = d.get("chunk")
         if chunk is not None:
@@ -196,11 +196,16 @@ class RareConfig:
                 raise _err(f"[{sec}] {k} must be {kind} in [{lo}, {hi}], got {v!r}")
 
         num("ce", "rho", ce["rho"], 1e-3, 0.5)
-        num("ce", "runs_per_level", ce["runs_per_level"], 10, 2**31 - 1, True)
+        num("ce", "runs_per_level", ce["runs_per_level"], 10, MAX_DESIGN_POINTS, True)
         num("ce", "max_levels", ce["max_levels"], 1, 1000, True)
         num("ce", "min_sd", ce["min_sd"], 0.0, 1.0)
         if ce["final_runs"] is not None:
-            num("ce", "final_runs", ce["final_runs"], 1, 2**31 - 1, True)
+            num("ce", "final_runs", ce["final_runs"], 1, MAX_DESIGN_POINTS, True)
+        if self.method == "mc" and self.budget > MAX_DESIGN_POINTS:
+            raise _err(
+                f"budget {self.budget:,} is more than the {MAX_DESIGN_POINTS:,} runs one mc "
+                "sample may have (one sweep of explicit points): split it over seeds"
+            )
         num("search", "restarts", se["restarts"], 1, 10_000, True)
         num("search", "lr", se["lr"], 1e-6, 1.0)
         num("search", "box_sd", se["box_sd"], 0.1, 10.0)
@@ -301,6 +306,6 @@ class RareConfig:
 
 
 def load_rare_config(path: str | Path) -> RareConfig:
-    """A rare-event config from a .toml, .yaml/.yml or .json file."""
+    """A rare-event config from a .toml, .yaml/.yml or .json file (errors name the file)."""
     path = Path(path)
-    return RareConfig.from_dict(read_mapping_file(path, "rare-event config"), base_dir=path.parent)
+    return load_input(path, "rare-event config", lambda d: RareConfig.from_dict(d, path.parent))

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.experiment import METRICS
+from jaxsat.locks import OutputLock
 from jaxsat.rare.config import RareConfig
 from jaxsat.rare.stats import ce_refit, clopper_pearson, is_estimate, log_weights
 
@@ -66,15 +67,29 @@ class Engine:
         mesh=None,
         log: Callable[[str], None] | None = None,
         executor=None,
+        max_memory: int | None = None,
     ):
         self.cfg, self.policy, self.mesh = cfg, policy, mesh
+        self.max_memory = max_memory
         self.executor = executor
         self.progress, self.policy_id = progress, policy_id
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.out = None if out is None else Path(out)
         self.runs = 0
+        self.lock = None
         if self.out is not None:
-            self._open()
+            # one writer per results directory, for the whole job (not only per stage)
+            self.lock = OutputLock(self.out, "rare-event output").acquire()
+            try:
+                self._open()
+            except BaseException:
+                self.close()
+                raise
+
+    def close(self):
+        """Release the results directory's lock (also released when the process exits)."""
+        if self.lock is not None:
+            self.lock.release()
 
     def _open(self):
         self.out.mkdir(parents=True, exist_ok=True)
@@ -120,6 +135,7 @@ class Engine:
             log=self.log,
             executor=self.executor,
             points=cfg.points(np.asarray(x, np.float64)),
+            max_memory=self.max_memory,
         )
         self.runs += len(x)
         return {m: table.column(m).to_numpy() for m in METRICS}
@@ -334,6 +350,8 @@ def run_rare(
     mesh=None,
     log: Callable[[str], None] | None = None,
     executor=None,
+    max_memory: int | None = None,
+    banner: str | None = None,
 ) -> RareResult:
     """Run the config's method; out: a results directory (resumable) or None (in memory).
     executor: where the sweep engine computes its chunks (None: this process; a
@@ -347,8 +365,14 @@ def run_rare(
         mesh=mesh,
         log=log,
         executor=executor,
+        max_memory=max_memory,
     )
+    if banner:  # the results directory is open and checked
+        eng.log(banner)
     fn = {"mc": run_mc, "ce": run_ce, "search": run_search}[cfg.method]
-    res = fn(cfg, eng)
+    try:
+        res = fn(cfg, eng)
+    finally:
+        eng.close()
     res.summary["config"] = cfg.to_json()
     return res

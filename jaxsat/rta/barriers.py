@@ -25,7 +25,7 @@ import math
 
 import jax.numpy as jnp
 
-from jaxsat.constants import A_C, DEPUTY_MASS, DT, F_C, R_C, V_C
+from jaxsat.constants import A_C, DEPUTY_MASS, DT, F_C, MAX_HILL_RANGE, R_C, V_C
 from jaxsat.dynamics.cw import cw_drift
 from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
@@ -46,6 +46,10 @@ __all__ = [
 
 INERT_H = -1.0  # h of a padding row (G = 0): never active
 RTA_PRESETS = ("pure", "default", "robust")  # RTAParams.preset(name): the paper's, ours, robust
+
+
+#: Upper end of the RTA's speeds (m/s), accelerations (m/s^2), forces (N), mass (kg) and gains
+RTA_LIMIT = 1.0e3
 
 
 @config(static=("roundabout", "discrete_speed", "robust_mode", "speed_passes"))
@@ -98,8 +102,13 @@ class RTAParams:
 
     def __post_init__(self):
         o = "RTAParams"
-        for name in ("r_c", "v_c", "a_c", "f_c", "mass", "g0", "g1", "g2", "dt"):
-            check_positive(o, name, getattr(self, name))
+        # ranges the QP computes without overflow or fault (tests/test_hardening.py runs the
+        # filter at their ends): distances within the Hill-frame range, speeds, forces and
+        # gains within RTA_LIMIT, the period within 100 s
+        check_positive(o, "r_c", self.r_c, hi=MAX_HILL_RANGE)
+        for name in ("v_c", "a_c", "f_c", "mass", "g0", "g1", "g2"):
+            check_positive(o, name, getattr(self, name), hi=RTA_LIMIT)
+        check_positive(o, "dt", self.dt, hi=100.0)
         check_range(o, "gamma3", self.gamma3, 1.0, 1e10)
         check_positive(o, "beta", self.beta, allow_zero=True)
         check_range(o, "bias_range", self.bias_range, 1.0, 100.0)
@@ -107,7 +116,7 @@ class RTAParams:
         check_range(o, "latency", self.latency, 0.0, self.dt)
         check_range(o, "jitter", self.jitter, 0.0, self.dt, closed=(True, False))
         check_range(o, "brake_frac", self.brake_frac, 0.0, 1.0, closed=(False, True))
-        check_positive(o, "g_b", self.g_b)
+        check_positive(o, "g_b", self.g_b, hi=RTA_LIMIT)
         check_range(o, "t_react", self.t_react, 0.0, 10.0)
         check_range(o, "d_max", self.d_max, 0.0, 0.5 * self.brake_frac * self.f_c / self.mass)
         check_range(o, "r_margin", self.r_margin, 0.0, self.r_c)

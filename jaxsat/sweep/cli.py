@@ -9,8 +9,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxsat.bounds import check_sweep_bounds
 from jaxsat.experiment import METRICS
-from jaxsat.sweep.design import SweepDesign, load_design
+from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, load_design
 from jaxsat.sweep.figure import runs_label, summary_figure
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.run import run_sweep
@@ -59,14 +60,18 @@ def main(args) -> int:
     design = load_design(args.config)
     out = Path(args.out) if args.out else _default_out(design)
     preset = getattr(args, "rta", None) or "default"
-    groups = plan(design, rta_preset=preset)
+    limit = getattr(args, "max_memory", None)
+    check_sweep_bounds(design, args.chunk or design.chunk or DEFAULT_CHUNK, limit)
+    try:
+        groups = plan(design, rta_preset=preset)
+    except ValueError as e:  # a factor value the run's classes refuse: name the file
+        raise ValueError(f"sweep design {args.config}: {e}") from None
     policy = jaxsat.load_policy(args.policy)
     executor = make_executor(args)
-    print(
+    banner = (  # printed once the output is open (a refused output is one line)
         f"sweep {design.name}: {design.n_points:,} design points x {design.replicates} "
         f"replicate(s) = {design.n_runs:,} runs in {len(groups)} program(s) on "
-        f"{jax.device_count()} device(s) -> {out}",
-        file=sys.stderr,
+        f"{jax.device_count()} device(s) -> {out}"
     )
     t0 = time.perf_counter()
     try:
@@ -79,6 +84,8 @@ def main(args) -> int:
             max_chunks=getattr(args, "max_chunks", None),
             executor=executor,
             rta_preset=preset,
+            max_memory=limit,
+            banner=banner,
         )
     except KeyboardInterrupt:
         return report_interrupt(out)

@@ -12,10 +12,13 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.scenarios import EXPERIMENTS, Scenario, load_scenario
-from jaxsat.validation import read_mapping_file
+from jaxsat.validation import describe, load_input
 
 DEFAULT_BLOCK = 512  # runs per vmapped block (per device): bounds working memory
 DEFAULT_CHUNK = 2048  # target runs per chunk (unit of progress and of writing)
+#: Most design points a sweep may have: each is validated and planned on the host at about
+#: 1 ms a point (100,000 points: ~80 s measured), so 10^6 points are ~15 minutes of planning
+MAX_DESIGN_POINTS = 1_000_000
 
 
 from jaxsat.sweep.factors import FACTORS, Factor  # noqa: E402
@@ -33,9 +36,9 @@ def _check_value(fname: str, f: Factor, v):
             raise ValueError(f"{where}: level {v!r} is not one of {list(f.choices)}")
         return v
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"{where}: level {v!r} is not a number")
-    if not math.isfinite(v):
-        raise ValueError(f"{where}: level {v!r} is not finite")
+        raise ValueError(f"{where}: level {describe(v)} is not a number")
+    if isinstance(v, int) and abs(v) > 2**63 - 1 or not math.isfinite(v):
+        raise ValueError(f"{where}: level {describe(v)} is not a finite number")
     if f.kind == "int":
         if int(v) != v:
             raise ValueError(f"{where}: level {v!r} is not an integer")
@@ -110,6 +113,12 @@ def _parse_levels(name: str, spec, design_kind: str) -> Levels:
         if num is not None and (isinstance(num, bool) or not isinstance(num, int) or num < 1):
             raise ValueError(f"{where}: num must be an integer >= 1, got {num!r}")
         if design_kind == "grid":
+            count = num if num is not None else (int(hi) - int(lo) + 1 if f.kind == "int" else 0)
+            if count > MAX_DESIGN_POINTS:
+                raise ValueError(
+                    f"{where}: a grid of {count:,} levels is more than the {MAX_DESIGN_POINTS:,} "
+                    "design points a sweep may have: lower num or split the sweep"
+                )
             if f.kind == "int" and num is None:
                 return Levels(values=tuple(range(int(lo), int(hi) + 1)))
             if num is None:
@@ -127,10 +136,11 @@ def _parse_levels(name: str, spec, design_kind: str) -> Levels:
     return Levels(values=vals)
 
 
-def _check_int(what, v, lo=1, hi=None):
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
-        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"sweep design: {what} must be an integer {rng}, got {v!r}")
+def _check_int(what, v, lo=1, hi=2**31 - 1):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or v > hi:
+        raise ValueError(
+            f"sweep design: {what} must be an integer in [{lo}, {hi:,}], got {describe(v)}"
+        )
     return v
 
 
@@ -171,7 +181,7 @@ class SweepDesign:
         if kind == "random":
             if samples is None:
                 raise ValueError("sweep design: a random design needs samples (design points)")
-            _check_int("samples", samples)
+            _check_int("samples", samples, hi=MAX_DESIGN_POINTS)
         elif samples is not None:
             raise ValueError("sweep design: samples is only for design = 'random'")
         scenario = d.get("scenario", "exp3")
@@ -196,9 +206,17 @@ class SweepDesign:
             factors=parsed,
             base_dir=str(base_dir),
         )
-        out.base_scenario()  # fail early on a bad scenario
+        if out.n_points > MAX_DESIGN_POINTS:
+            raise ValueError(
+                f"sweep design: {out.n_points:,} design points is more than the "
+                f"{MAX_DESIGN_POINTS:,} a sweep may have: fewer levels, or split the sweep"
+            )
         if out.n_runs > 2**31 - 1:
-            raise ValueError(f"sweep design: {out.n_runs} runs is more than 2^31 - 1")
+            raise ValueError(
+                f"sweep design: {out.n_runs:,} runs ({out.n_points:,} points x "
+                f"{out.replicates:,} replicates) is more than the 2^31 - 1 run ids a table holds"
+            )
+        out.base_scenario()  # fail early on a bad scenario
         return out
 
     def to_dict(self) -> dict:
@@ -253,9 +271,9 @@ class SweepDesign:
 
 
 def load_design(path: str | Path) -> SweepDesign:
-    """A sweep design from a .toml, .yaml/.yml or .json file."""
+    """A sweep design from a .toml, .yaml/.yml or .json file (errors name the file)."""
     path = Path(path)
-    return SweepDesign.from_dict(read_mapping_file(path, "sweep design"), base_dir=path.parent)
+    return load_input(path, "sweep design", lambda d: SweepDesign.from_dict(d, path.parent))
 
 
 # --- expansion ----------------------------------------------------------------------------------

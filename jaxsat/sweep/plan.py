@@ -11,6 +11,8 @@ a per-run input (``Group.leaves``).
 from __future__ import annotations
 
 import dataclasses
+import sys
+import time
 from typing import Any
 
 import jax
@@ -156,6 +158,30 @@ class _Objects:
         names = self.design.factor_names
         return tuple((k, live[k]) for k in names if k in live and FACTORS[k].target in targets)
 
+    def _check_unapplied(self, vals: dict, live: dict):
+        """Values of factors that do not act on this run (a timing factor on the CW plant, an
+        RTA factor with the RTA off) are validated all the same: each class built from its
+        defaults with the point's values of that class (the RTA: its preset's)."""
+        from jaxsat.rta import RTAParams
+
+        groups: dict = {}
+        for k, v in vals.items():
+            f = FACTORS[k]
+            if k in live or f.target not in ("plant", "rta") or k == "rta_preset":
+                continue
+            groups.setdefault(f.cls or RTAParams, {})[f.attr] = v
+        preset = vals.get("rta_preset", self.rta_preset)
+        for cls, kw in groups.items():
+            key = ("unapplied", cls, preset, tuple(sorted(kw.items())))
+            if key in self.cache:
+                continue
+            try:
+                cls.preset(preset, **kw) if cls is RTAParams else cls(**kw)
+            except ValueError as e:
+                names = [k for k in vals if FACTORS[k].attr in kw and k not in live]
+                raise _wrap(names, e, vals) from None
+            self.cache[key] = True
+
     def point(self, vals: dict):
         """-> (group label, scenario, (plant, rta filter or None, task)) of one design point."""
         exp = vals.get("experiment")
@@ -164,6 +190,8 @@ class _Objects:
         rta_on = vals.get("rta", base.rta)
         preset = self._get(("preset", kind), lambda: make_preset(kind))
         live = {k: v for k, v in vals.items() if _applies(FACTORS[k], preset, rta_on)}
+        if len(live) < len(vals):
+            self._check_unapplied(vals, live)
         skey = ("scen", exp, kind, rta_on) + self._pick(live, ("geometry", "scenario"))
 
         def scen_make():
@@ -198,7 +226,11 @@ def plan(
     R = design.replicates
     objects = _Objects(design, rta_preset)
     groups: dict[Any, dict] = {}
+    t_last = time.monotonic()
     for p in range(design.n_points):
+        if time.monotonic() - t_last > 10.0:  # large designs: say how far validation is
+            t_last = time.monotonic()
+            print(f"planning: {p:,}/{design.n_points:,} design points validated", file=sys.stderr)
         label, scen, obj = objects.point({k: pts[k][p] for k in names})
         leaves, treedef = jax.tree.flatten(obj)
         g = groups.setdefault(

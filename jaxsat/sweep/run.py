@@ -11,13 +11,20 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
 from jaxsat.experiment import METRICS, RunConfig, controller_for
 from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
 from jaxsat.sweep.progress import Progress
-from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, ParquetStore, _columns
+from jaxsat.sweep.store import (
+    MANIFEST_FORMAT,
+    CSVStore,
+    OutputError,
+    ParquetStore,
+    _columns,
+)
 
 
 def _rows(design, pts, run_ids, metrics) -> dict[str, np.ndarray]:
@@ -121,6 +128,8 @@ def run_sweep(
     executor=None,
     points: dict | None = None,
     rta_preset: str = "default",
+    max_memory: int | None = None,
+    banner: str | None = None,
 ):
     """Run (or resume) a sweep; returns the results table (pyarrow.Table sorted by run_id).
 
@@ -138,13 +147,19 @@ def run_sweep(
     single writer of the table either way, so resume and exactly-once rows are the same.
     points: explicit design points {factor: values (n_points,)} instead of the design's
     expansion (``jaxsat.rare``); they are part of the output's fingerprint.
+    max_memory: bytes of working memory the plan and one chunk may take (``jaxsat.bounds``;
+    default half of this machine's); larger jobs are refused before anything compiles.
+    banner: a line to log once the output is open and checked (before any compute).
     """
     from jaxsat.sharding import batch_mesh
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if executor is None:
         executor = LocalExecutor(batch_mesh() if mesh is None else mesh)
+    chunk_runs = int(chunk or design.chunk or DEFAULT_CHUNK)
+    check_sweep_bounds(design, chunk_runs, max_memory)
     groups = plan(design, points, rta_preset=rta_preset)
+    check_chunk_loops(groups, min(chunk_runs, design.n_runs))
     # the policy against every plant preset the design uses, before any compute (plant
     # factors such as j2_mass are a deliberate model mismatch and are not refused)
     for kind in dict.fromkeys(g.key[1] for g in groups):
@@ -178,6 +193,8 @@ def run_sweep(
             raise ValueError(f"sweep output {out}: holds run ids outside the design ({len(stray)})")
         if done:
             log(f"resuming {out}: {len(done):,} of {design.n_runs:,} runs already written")
+    if banner:
+        log(banner)
     bar = Progress(design.n_runs, len(done), design.name, enabled=progress)
     ndev = executor.devices
     mesh_arg = executor.mesh if isinstance(executor, LocalExecutor) and ndev > 1 else None
@@ -237,7 +254,14 @@ class _Writer:
         cols = _rows(design, self.pts, job.ids[job.missing], res)
         table = pa.table({c: cols[c] for c in self.columns})
         if self.store is not None:
-            self.store.write(table, job.seq)
+            try:
+                self.store.write(table, job.seq)
+            except OSError as e:
+                raise OutputError(
+                    f"sweep output {self.store.path}: cannot write a chunk ({e.strerror or e}); "
+                    f"the {len(done):,} runs written before are kept: make room or fix the "
+                    "permissions and rerun the same command to resume"
+                ) from None
         else:
             self.parts.append(table)
         done.update(int(i) for i in job.ids[job.missing])

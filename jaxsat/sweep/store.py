@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from jaxsat.experiment import METRICS
+from jaxsat.locks import OutputError, OutputLock
 from jaxsat.sweep.design import SweepDesign
 
 MANIFEST_FORMAT = "jaxsat-sweep/1"
@@ -17,14 +18,14 @@ MANIFEST_FORMAT = "jaxsat-sweep/1"
 class _Store:
     """Results table on disk: manifest check, ids already written, append, read.
 
-    ``open`` takes an exclusive lock (``<out>.lock``, flock: the kernel drops it when its
-    process dies, so a killed writer's lock is simply taken over): a second writer of the same
-    table is refused with the holder's pid. ``close`` releases it."""
+    ``open`` takes an exclusive lock (``jaxsat.locks.OutputLock``, ``<out>.lock``: flock, so a
+    killed writer's lock is taken over): a second writer of the same table is refused with the
+    holder's pid. ``close`` releases it."""
 
     def __init__(self, path: Path, manifest: dict):
         self.path = path
         self.manifest = manifest
-        self._lock_fd = None
+        self._lock = OutputLock(path, "sweep output")
 
     @property
     def manifest_path(self) -> Path:
@@ -32,37 +33,14 @@ class _Store:
 
     @property
     def lock_path(self) -> Path:
-        return self.path.with_name(self.path.name + ".lock")
-
-    def _lock(self):
-        import fcntl
-
-        self.lock_path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise ValueError(
-                f"sweep output {self.path} is being written by another process (pid "
-                f"{holder}, lock {self.lock_path}); wait for it to finish or stop it"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._lock_fd = fd
+        return self._lock.path
 
     def close(self):
         """Release the lock (also released when the process exits)."""
-        if self._lock_fd is not None:
-            import fcntl
-
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        self._lock.release()
 
     def open(self):
-        self._lock()
+        self._lock.acquire()
         try:
             return self._open()
         except BaseException:
@@ -72,7 +50,13 @@ class _Store:
     def _open(self):
         mp = self.manifest_path
         if mp.is_file():
-            old = json.loads(mp.read_text())
+            try:
+                old = json.loads(mp.read_text())
+            except (OSError, json.JSONDecodeError) as e:
+                raise ValueError(
+                    f"sweep output {self.path}: its manifest {mp} is unreadable ({e}); "
+                    "delete the output to start again"
+                ) from None
             old.setdefault("rta_preset", "default")  # written before the --rta flag
             for k in ("format", "fingerprint", "policy", "columns", "rta_preset"):
                 if old.get(k) != self.manifest.get(k, "default" if k == "rta_preset" else None):
@@ -82,16 +66,28 @@ class _Store:
                         "choose another --out or delete it"
                     )
             self.manifest["chunk"] = old.get("chunk", self.manifest["chunk"])
-        elif self.path.exists() and not self._empty():
+            if not self.path.exists():  # the manifest was written, the table not yet
+                self._create()
+            return self
+        if self.path.exists() and not self._empty():
             raise ValueError(
                 f"sweep output {self.path} exists and is not a jaxsat sweep table (no "
                 f"{mp.name}); choose another --out"
             )
-        else:
-            self._create()
-            tmp = mp.with_name("." + mp.name + ".tmp")
+        # the manifest first (atomic), then the table: a failure in between leaves nothing
+        # that blocks the next run
+        tmp = mp.with_name("." + mp.name + ".tmp")
+        try:
+            mp.parent.mkdir(parents=True, exist_ok=True)
             tmp.write_text(json.dumps(self.manifest, indent=2))
             os.replace(tmp, mp)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise OutputError(f"sweep output {self.path}: cannot write {mp}: {_why(e)}") from None
+        try:
+            self._create()
+        except OSError as e:
+            raise OutputError(f"sweep output {self.path}: cannot create it: {_why(e)}") from None
         return self
 
     def _empty(self) -> bool:
@@ -123,11 +119,15 @@ class ParquetStore(_Store):
         if dest.exists():  # a partly done chunk cannot happen here (atomic writes)
             dest = self.path / f"part-{seq:06d}-{time.time_ns()}.parquet"
         tmp = self.path / f".{dest.name}.tmp"
-        pq.write_table(table, tmp)
-        os.replace(tmp, dest)
+        try:
+            pq.write_table(table, tmp)
+            os.replace(tmp, dest)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
 
     def read(self):
-        return read_results(self.path)
+        return read_results(self.path, self.manifest["columns"])
 
 
 class CSVStore(_Store):
@@ -138,7 +138,13 @@ class CSVStore(_Store):
         return self.path.with_name(self.path.name + ".sweep.json")
 
     def _empty(self) -> bool:
-        return self.path.is_file() and self.path.stat().st_size == 0
+        """Empty, or only the header a run wrote before its manifest failed."""
+        if not self.path.is_file():
+            return False
+        header = (",".join(self.manifest["columns"]) + "\n").encode()
+        with open(self.path, "rb") as f:
+            head = f.read(len(header) + 1)
+        return head in (b"", header)
 
     def _create(self):
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -170,17 +176,55 @@ class CSVStore(_Store):
             os.fsync(f.fileno())
 
     def read(self):
-        return read_results(self.path)
+        return read_results(self.path, self.manifest["columns"])
 
 
-def read_results(path: str | Path):
-    """A sweep table (Parquet directory or CSV file) as a pyarrow.Table sorted by run_id."""
+def read_results(path: str | Path, columns: list[str] | None = None):
+    """A sweep table (Parquet directory or CSV file) as a pyarrow.Table sorted by run_id.
+
+    Only the table's own files are read (``part-*.parquet``: a stray file in the directory
+    is ignored), and a CSV reads back with the Parquet table's types (ids and counts int64,
+    metrics float64, each factor column its kind's type). columns: the table's columns
+    (default: from its manifest)."""
+    import pyarrow as pa
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
     path = Path(path)
-    t = pcsv.read_csv(path) if path.suffix == ".csv" else pq.read_table(path)
+    if path.suffix == ".csv":
+        if columns is None:
+            mp = path.with_name(path.name + ".sweep.json")
+            columns = json.loads(mp.read_text())["columns"] if mp.is_file() else None
+        types = _column_types(columns or [])
+        t = pcsv.read_csv(path, convert_options=pcsv.ConvertOptions(column_types=types))
+    else:
+        parts = sorted(path.glob("part-*.parquet"))
+        if not parts:
+            return pa.table({c: pa.array([], pa.float64()) for c in (columns or ["run_id"])})
+        t = pa.concat_tables([pq.read_table(f) for f in parts])
     return t.sort_by("run_id")
+
+
+def _column_types(columns: list[str]) -> dict:
+    """Arrow types of a sweep table's columns (the ones Parquet stores)."""
+    import pyarrow as pa
+
+    from jaxsat.sweep.factors import FACTORS
+
+    kinds = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "choice": pa.string()}
+    out = {}
+    for c in columns:
+        if c in ("run_id", "point", "replicate", "targets_reached"):
+            out[c] = pa.int64()
+        elif c in FACTORS:
+            out[c] = kinds[FACTORS[c].kind]
+        elif c in METRICS:
+            out[c] = pa.float64()
+    return out
+
+
+def _why(e: OSError) -> str:
+    return e.strerror or str(e)
 
 
 def _columns(design: SweepDesign) -> list[str]:

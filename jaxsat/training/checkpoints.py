@@ -34,10 +34,12 @@ from jaxsat._compat import quiet_brax_import
 from jaxsat.training.policy import (
     ControllerConstants,
     LoadedPolicy,
+    check_policy_arrays,
     check_policy_constants,
     controller_of,
 )
 from jaxsat.training.rundir import RUN_FILE
+from jaxsat.validation import jsonable, refuse_json_constant
 
 __all__ = [
     "CheckpointError",
@@ -191,9 +193,12 @@ def _resolve_checkpoint(path) -> Path:
 def load_checkpoint(path) -> tuple:
     """(normalizer state, policy params, value params) from a checkpoint (numpy leaves)."""
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
+    import logging
+
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
 
     step_dir = _resolve_checkpoint(path)
+    logging.disable(logging.CRITICAL)  # orbax logs a traceback for each file it cannot read
     try:
         params = ppo_checkpoint.load(step_dir.resolve())
     except Exception as e:  # orbax raises many types for damaged files
@@ -201,6 +206,8 @@ def load_checkpoint(path) -> tuple:
             f"checkpoint {step_dir} is corrupt or not a brax PPO checkpoint: "
             f"{type(e).__name__}: {e}"
         ) from e
+    finally:
+        logging.disable(logging.NOTSET)
     if not isinstance(params, (list, tuple)) or len(params) != 3:
         raise CheckpointError(f"checkpoint {step_dir} does not hold (normalizer, policy, value)")
     return tuple(params)
@@ -319,7 +326,8 @@ def export_policy(out_dir, params, network_config: dict, meta: dict, *, controll
         "controller": controller.to_json(),
         **{k: v for k, v in meta.items() if k != "controller"},
     }
-    (out_dir / EXPORT_META).write_text(json.dumps(doc, indent=2, default=float) + "\n")
+    text = json.dumps(jsonable(doc), indent=2, default=float, allow_nan=False)
+    (out_dir / EXPORT_META).write_text(text + "\n")
     return out_dir
 
 
@@ -360,8 +368,8 @@ def read_export_meta(path=None) -> dict:
     if not f.is_file():
         raise CheckpointError(f"no exported policy at {path} (missing {EXPORT_META})")
     try:
-        return json.loads(f.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        return json.loads(f.read_text(), parse_constant=refuse_json_constant)
+    except (OSError, ValueError) as e:  # JSONDecodeError, a NaN/Infinity literal
         raise CheckpointError(f"{f} is unreadable ({e})") from e
 
 
@@ -388,6 +396,9 @@ def load_policy(path=None) -> LoadedPolicy:
     except Exception as e:
         raise CheckpointError(f"{path / EXPORT_PARAMS} is missing or corrupt: {e}") from e
     try:
-        return _policy_from_arrays(arrays, meta["network"], controller_of(meta), meta)
-    except KeyError as e:
-        raise CheckpointError(f"{path}: exported policy lacks {e}") from e
+        check_policy_arrays(arrays, meta.get("network"), str(path))
+        controller = controller_of(meta)
+    except (ValueError, TypeError) as e:
+        msg = str(e) if str(path) in str(e) else f"policy {path}: policy.json: {e}"
+        raise CheckpointError(msg) from None
+    return _policy_from_arrays(arrays, meta["network"], controller, meta)

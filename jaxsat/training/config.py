@@ -77,7 +77,7 @@ class PPOConfig:
             )
         for f in ("policy_hidden", "value_hidden"):
             v = getattr(self, f)
-            if not v or not all(isinstance(h, int) and h > 0 for h in v):
+            if not v or not all(type(h) is int and h > 0 for h in v):
                 raise ValueError(f"{o}.{f} must be a non-empty tuple of positive ints, got {v!r}")
 
         for f in ("train_accel_noise", "train_pos_noise", "train_vel_noise"):

@@ -31,6 +31,12 @@ class ControllerConstants:
     dt: float = DT
     obs_position_scale: float = OBS_POSITION_SCALE
 
+    def __post_init__(self):
+        from jaxsat.validation import check_positive
+
+        for f in dataclasses.fields(self):
+            check_positive("ControllerConstants", f.name, getattr(self, f.name))
+
     @classmethod
     def of(cls, source) -> ControllerConstants:
         """From a ControllerConstants (itself), or anything with those fields as attributes
@@ -39,8 +45,11 @@ class ControllerConstants:
             return source
         names = [f.name for f in dataclasses.fields(cls)]
         if isinstance(source, dict):
-            return cls(**{k: float(source[k]) for k in names if k in source})
-        return cls(**{k: float(getattr(source, k)) for k in names})
+            raw = {k: source[k] for k in names if k in source}
+        else:
+            raw = {k: getattr(source, k) for k in names}
+        cls(**raw)  # validated as given: a string or a bool is refused, not converted
+        return cls(**{k: float(v) for k, v in raw.items()})
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -89,3 +98,49 @@ def check_policy_constants(
                 f"policy constant {name}: the policy was trained with {name} = {mine!r}, the "
                 f"runner uses {name} = {float(value)!r} (run it at {mine!r} or retrain)"
             )
+
+
+def check_policy_arrays(arrays: dict, network: dict, where: str) -> None:
+    """Raise ValueError unless an exported policy's arrays match its network description
+    (policy.json's ``network``): every layer's shape, nothing missing or extra, every weight
+    finite, the normalizer's std > 0. `where` names the policy in the message."""
+    import numpy as np
+
+    def bad(msg):
+        return ValueError(f"policy {where}: {msg}")
+
+    if not isinstance(network, dict):
+        raise bad(f"policy.json's network must be a mapping, got {network!r}")
+    try:
+        obs, act = network["observation_size"], network["action_size"]
+        hidden = list(network["policy_hidden"])
+    except (KeyError, TypeError) as e:
+        raise bad(f"policy.json's network lacks {e}") from None
+    sizes = [obs, *hidden, 2 * act if isinstance(act, int) else act]
+    if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in sizes):
+        raise bad(f"policy.json's network sizes must be integers >= 1, got {sizes}")
+    if obs != 6 or act != 3:
+        raise bad(
+            f"a waypoint policy maps 6 observations to 3 actions, policy.json says {obs} -> {act}"
+        )
+    want = {"normalizer/mean": (obs,), "normalizer/std": (obs,)}
+    for i in range(len(sizes) - 1):
+        want[f"policy/params/hidden_{i}/kernel"] = (sizes[i], sizes[i + 1])
+        want[f"policy/params/hidden_{i}/bias"] = (sizes[i + 1],)
+    missing, extra = sorted(set(want) - set(arrays)), sorted(set(arrays) - set(want))
+    if missing or extra:
+        raise bad(
+            f"params.npz does not match policy.json's network (layers {sizes}): "
+            + (f"missing {missing}" if missing else "")
+            + ("; " if missing and extra else "")
+            + (f"unexpected {extra}" if extra else "")
+        )
+    for k, shape in want.items():
+        a = np.asarray(arrays[k])
+        if a.shape != shape:
+            raise bad(f"params.npz {k} has shape {a.shape}, policy.json's network needs {shape}")
+        if a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+            n = int(np.sum(~np.isfinite(a))) if a.dtype.kind == "f" else a.size
+            raise bad(f"params.npz {k} holds {n} non-finite (or non-float) value(s)")
+    if not np.all(np.asarray(arrays["normalizer/std"]) > 0):
+        raise bad("params.npz normalizer/std must be > 0")

@@ -218,13 +218,16 @@ def train_ppo(
     env_params=None,
     resume: bool = False,
     log: Callable[[str], None] = print,
+    preset: str | None = None,
 ) -> TrainResult:
     """Train (or resume) PPO on WaypointEnv, checkpointing at every eval.
 
     config: hyperparameters; env_params: WaypointParams (default: the env's defaults);
     run_dir: where run.json, metrics.jsonl and checkpoints/ go. With resume=True the
     configuration, seed and env parameters come from run_dir/run.json (config.num_timesteps
-    may extend the run) and training restarts from the latest complete checkpoint.
+    may extend the run) and training restarts from the newest complete checkpoint that loads.
+    preset: the preset's name, recorded in a new run's run.json. The run directory is locked
+    (``<run_dir>.lock``) while this call trains: a second trainer of it is refused.
     """
     from jaxsat._compat import patch_brax_ppo, quiet_brax_import
 
@@ -236,7 +239,9 @@ def train_ppo(
     from jaxsat.envs import wrap_for_training
     from jaxsat.training import checkpoints as ck
 
-    run = open_run(config, run_dir, seed=seed, env_params=env_params, resume=resume, log=log)
+    run = open_run(
+        config, run_dir, seed=seed, env_params=env_params, resume=resume, log=log, preset=preset
+    )
     config, total = run.config, run.config.total_steps
     remaining_evals = max(0, (total - run.start_step) // config.eval_interval)
     env, eval_env = _training_envs(config, run.env_params)

@@ -56,8 +56,21 @@ def validate_run_dir(run_dir: Path, resume: bool) -> dict | None:
             info = json.loads(f.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise RunError(f"--resume {run_dir}: {RUN_FILE} is unreadable ({e})") from e
-        if info.get("format") != RUN_FORMAT:
-            raise RunError(f"--resume {run_dir}: {RUN_FILE} has format {info.get('format')!r}")
+        if not isinstance(info, dict) or info.get("format") != RUN_FORMAT:
+            what = info.get("format") if isinstance(info, dict) else type(info).__name__
+            raise RunError(f"--resume {run_dir}: {RUN_FILE} has format {what!r}")
+        try:
+            PPOConfig.from_json(info["ppo"])
+            if not isinstance(info["env"], dict) or not isinstance(info["seed"], int):
+                raise TypeError("env must be a mapping and seed an integer")
+            from jaxsat.envs import WaypointParams
+            from jaxsat.training.checkpoints import env_params_from_json
+
+            WaypointParams(**env_params_from_json(info["env"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise RunError(
+                f"--resume {run_dir}: {RUN_FILE} is malformed ({type(e).__name__}: {e})"
+            ) from None
         return info
     if run_dir.exists():
         if not run_dir.is_dir():
@@ -84,6 +97,7 @@ class Run:
     restore: Path | None = None  # checkpoint the segment starts from
     segment: int = 0  # 0 for a new run, k for the k-th resume
     prior_wall_s: float = 0.0  # wall time of the earlier segments
+    lock: Any = None  # the run directory's OutputLock, held while this process trains
 
     @property
     def resumed(self) -> bool:
@@ -106,19 +120,30 @@ def open_run(
     env_params=None,
     resume: bool = False,
     log: Callable[[str], None] = print,
+    preset: str | None = None,
 ) -> Run:
     """Validate ``run_dir``, settle the segment's configuration and (re)write its run.json.
 
-    A new run records config, seed and env_params (default: WaypointParams()); a resumed one
-    takes them from run.json (config.num_timesteps may extend the run, at the same interval)
-    and starts from the latest complete checkpoint.
+    A new run records config, seed, env_params (default: WaypointParams()) and the preset's
+    name; a resumed one takes them from run.json (config.num_timesteps may extend the run, at
+    the same interval) and starts from the newest complete checkpoint that loads.
     """
+    from jaxsat.locks import OutputLock
+
     run_dir = Path(run_dir)
-    info = validate_run_dir(run_dir, resume)
-    if resume:
-        run = _resumed_run(config, run_dir, info, log)
-    else:
-        run = _new_run(config, run_dir, seed, env_params)
+    lock = OutputLock(run_dir, "training run").acquire()  # one trainer per run directory
+    try:
+        info = validate_run_dir(run_dir, resume)
+        if resume:
+            run = _resumed_run(config, run_dir, info, log)
+        else:
+            run = _new_run(config, run_dir, seed, env_params)
+            if preset is not None:
+                run.info["preset"] = preset
+    except BaseException:
+        lock.release()
+        raise
+    run.lock = lock
     run.checkpoint_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / RUN_FILE).write_text(json.dumps(run.info, indent=2))
     return run
@@ -151,7 +176,7 @@ def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
     config = PPOConfig.from_json(info["ppo"]).resized(config.num_timesteps)
     env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
     start_step, restore = 0, None
-    latest = ck.latest_checkpoint(run_dir / CHECKPOINT_DIR)
+    latest = _loadable_checkpoint(run_dir / CHECKPOINT_DIR, log)
     if latest is None:
         log(f"resume: no complete checkpoint in {run_dir}; starting from step 0")
     else:
@@ -170,6 +195,38 @@ def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
         segment=segment,
         prior_wall_s=_prior_wall_time(run_dir / METRICS_FILE, start_step),
     )
+
+
+def _loadable_checkpoint(ckpt_dir: Path, log):
+    """The newest complete checkpoint that loads, (step, path), or None when there is none.
+
+    A damaged newer one is skipped with one line saying so; when every complete checkpoint is
+    damaged, CheckpointError names the newest (resuming from step 0 would discard the run)."""
+    from jaxsat.training import checkpoints as ck
+
+    cks = ck.list_checkpoints(ckpt_dir)
+    first_error = None
+    for step, path in reversed(cks):
+        try:
+            ck.load_checkpoint(path)  # orbax's own tracebacks are not printed
+        except ck.CheckpointError as e:
+            first_error = first_error or e
+            log(f"resume: checkpoint {path} is damaged ({_short(e)}); trying an older one")
+            continue
+        if first_error is not None:
+            log(f"resume: falling back to checkpoint {path} (step {step:,})")
+        return step, path
+    if first_error is not None:
+        raise ck.CheckpointError(
+            f"--resume {ckpt_dir.parent}: no complete checkpoint loads ({len(cks)} damaged; "
+            f"newest: {_short(first_error)}); delete {ckpt_dir} to start again from step 0"
+        )
+    return None
+
+
+def _short(e: Exception, n: int = 240) -> str:
+    s = " ".join(str(e).split())
+    return s if len(s) <= n else s[: n - 3] + "..."
 
 
 def _prior_wall_time(metrics_path: Path, start_step: int) -> float:
