@@ -55,6 +55,7 @@ from jaxsat.cli.common import (
     max_memory,
     no_cache,
 )
+from jaxsat.cli.compare import cmd_compare, multi_policy
 from jaxsat.cli.output import (
     check_file_target,
     make_manifest,
@@ -220,9 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
         no_cache(p)
         p.add_argument(
             "--policy",
+            nargs="+",
             default=None,
             help="exported policy folder, training run folder or a shipped policy's name "
-            "(default: the shipped ll_ppo)",
+            "(default: the shipped ll_ppo); run and baseline take several, side by side",
         )
         p.add_argument("--seed", type=_seed, default=0, help="Monte Carlo seed (default 0)")
         add_bounds_options(p)
@@ -376,6 +378,8 @@ def main(argv=None) -> int:
             argv.insert(0, "run")
         args = build_parser().parse_args(argv)
         args._argv = argv
+        if multi_policy(args):  # --policy A B ...: one table, policies side by side
+            args.fn = cmd_compare
         if getattr(args, "fn", None) is None:
             build_parser().print_help()
             return 0

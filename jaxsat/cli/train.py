@@ -31,6 +31,7 @@ from pathlib import Path
 
 from jaxsat import compile_cache  # imports no jax
 from jaxsat.cli.parser import OneLineParser
+from jaxsat.cli.train_safe import add_safe_args, changed_safe_args, safe_overrides
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
@@ -157,6 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="upper bound of the reward's speed limit, m/s (inf: the paper's reward)",
     )
+    add_safe_args(p)
     return p
 
 
@@ -180,6 +182,11 @@ def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
         changed = (args.activation, args.obs_norm, args.train_accel_noise)
         if any(v is not None for v in (*changed, args.train_pos_noise, args.train_vel_noise)):
             _fail(parser, "network and training-noise options cannot change a resumed run")
+        if changed_safe_args(args):
+            _fail(
+                parser,
+                "--rta, --rta-penalty, --rta-obstacles and --randomize cannot change a resumed run",
+            )
 
 
 @dataclasses.dataclass
@@ -206,6 +213,7 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
             train_accel_noise=args.train_accel_noise,
             train_pos_noise=args.train_pos_noise,
             train_vel_noise=args.train_vel_noise,
+            **safe_overrides(args),
         )
     except ValueError as e:
         _fail(parser, str(e))
@@ -306,6 +314,10 @@ def main(argv=None) -> int:
 
     compile_cache.configure(enabled=not args.no_cache)
     quiet_brax_import()
+    if plan.config.needs_x64:  # the RTA filter and the J2 plant under the lab
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
     from jaxsat.envs import WaypointParams
     from jaxsat.training import checkpoints as ck
     from jaxsat.training.ppo import train_ppo

@@ -4,6 +4,7 @@ from jaxsat._compat import quiet_brax_import
 
 quiet_brax_import()  # brax's import would print mujoco's "Failed to import warp" to stdout
 
+from jaxsat.envs.safe import ObstacleParams, SafeWaypointEnv  # noqa: E402
 from jaxsat.envs.waypoint import EnvState, WaypointEnv, WaypointParams  # noqa: E402
 from jaxsat.envs.wrappers import FreshAutoResetWrapper, wrap_for_training  # noqa: E402
 
@@ -11,6 +12,8 @@ __all__ = [
     "EnvState",
     "WaypointEnv",
     "WaypointParams",
+    "ObstacleParams",
+    "SafeWaypointEnv",
     "FreshAutoResetWrapper",
     "wrap_for_training",
 ]

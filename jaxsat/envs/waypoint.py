@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -128,6 +129,7 @@ class EnvState:
     peak_speed: jax.Array  # max |dv| so far, m/s
     straight: jax.Array  # straight-line start-goal distance, m
     success: jax.Array  # 1.0 once the goal is reached
+    held: Any = None  # (A, 3) thrust applied last step (the latency-aware filter's input)
 
 
 class WaypointEnv(Env):
@@ -194,7 +196,7 @@ class WaypointEnv(Env):
         dt = self._dtype
         start = jnp.asarray(start, dt)
         goal = jnp.asarray(goal, dt)
-        rel0 = jnp.concatenate([start, jnp.zeros(3, dt)])[None]
+        rel0, key = self._initial_states(start, goal, key)
         ls = self.loop.init(rel0, key)
         pstate = ls.plant
         zero = jnp.zeros((), dt)
@@ -209,10 +211,11 @@ class WaypointEnv(Env):
             peak_speed=zero,
             straight=jnp.linalg.norm(start - goal),
             success=zero,
+            held=ls.held,
         )
         obs = self._obs(self.plant.observe(pstate)[0], goal)
         info = {"time_limit": zero, "out_of_bounds": zero}
-        metrics = {"success": zero}
+        metrics = {"success": zero, **{k: zero for k in self.metric_names}}
         return State(es, obs, zero, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -220,7 +223,8 @@ class WaypointEnv(Env):
         es: EnvState = state.pipeline_state
         u = jnp.clip(jnp.asarray(action, dt), -1.0, 1.0)
         u = jnp.where(jnp.isfinite(u), u, 0.0)
-        ls, si = self.loop.step(LoopState(es.plant, es.key, es.acc), u[None])
+        actions = self._actions(es, u)
+        ls, si = self.loop.step(LoopState(es.plant, es.key, es.acc, es.held), actions)
         prev, rel = si.true_prev[0], si.true[0]
         t = si.t.astype(dt)
 
@@ -237,6 +241,7 @@ class WaypointEnv(Env):
             - p.nu * jnp.sum(jnp.abs(rel[3:])) * fast
             + p.success_bonus * success
             - p.step_cost
+            - self._penalty(si)
         )
         done = success | oob | timeout
         es = EnvState(
@@ -250,6 +255,7 @@ class WaypointEnv(Env):
             peak_speed=jnp.maximum(es.peak_speed, speed),
             straight=es.straight,
             success=success.astype(dt),
+            held=ls.held,
         )
         obs = self._obs(si.meas[0], es.goal)
         info = dict(state.info)
@@ -257,6 +263,7 @@ class WaypointEnv(Env):
         info["out_of_bounds"] = oob.astype(dt)
         metrics = dict(state.metrics)
         metrics["success"] = success.astype(dt)
+        metrics.update(self._step_metrics(si))
         return state.replace(
             pipeline_state=es,
             obs=obs,
@@ -265,6 +272,29 @@ class WaypointEnv(Env):
             metrics=metrics,
             info=info,
         )
+
+    # hooks (jaxsat.envs.safe.SafeWaypointEnv adds moving obstacles and the RTA filter) --------
+    def _initial_states(self, start, goal, key):
+        """Hill states (A, 6) of every deputy at reset (deputy 0: the trainee, at rest at
+        start) and the key left for the loop."""
+        del goal
+        return jnp.concatenate([start, jnp.zeros(3, start.dtype)])[None], key
+
+    def _actions(self, es: EnvState, u: jax.Array) -> jax.Array:
+        """Actions (A, 3) of every deputy for the trainee's clipped action u (3,)."""
+        del es
+        return u[None]
+
+    def _penalty(self, si) -> jax.Array:
+        """Reward subtracted for the step (StepInfo si): none here."""
+        return jnp.zeros((), self._dtype)
+
+    #: names of the extra per-step metrics ``_step_metrics`` returns (brax sums them per episode)
+    metric_names: tuple[str, ...] = ()
+
+    def _step_metrics(self, si) -> dict:
+        """Extra per-step metrics (keys: ``metric_names``): none here."""
+        return {}
 
     # helpers ---------------------------------------------------------------------------------
     def _obs(self, meas: jax.Array, goal: jax.Array) -> jax.Array:

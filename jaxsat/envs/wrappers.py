@@ -48,7 +48,8 @@ class FreshAutoResetWrapper(Wrapper):
 
     Each env carries a uint32 seed and an episode counter; episode k's start and goal come from
     ``hash_uniform(seed, k)`` through the env's ``task_from_uniform`` (same distribution as
-    ``reset``), and its plant key from ``fold_in`` when the plant is stochastic.
+    ``reset``), and its plant key from ``fold_in`` when the plant is stochastic or the env
+    draws more at reset (``env.random_reset``: the safe env's obstacles).
     """
 
     def reset(self, rng: jax.Array) -> State:
@@ -82,7 +83,7 @@ class FreshAutoResetWrapper(Wrapper):
         base = self.env.unwrapped
         start, goal = base.task_from_uniform(hash_uniform(seed, count, 6))
         key = jax.random.PRNGKey(0)
-        if base.plant.stochastic:
+        if base.plant.stochastic or getattr(base, "random_reset", False):
             key = jax.random.fold_in(jax.random.PRNGKey(seed), count)
         return base.reset_to(start, goal, key)
 

@@ -19,9 +19,19 @@ from jaxsat.plants.base import Plant
 from jaxsat.plants.cps import CPSPlant
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.j2 import J2Plant
+from jaxsat.plants.randomized import RandomizedPlant
 from jaxsat.plants.timing import Timing
 
-__all__ = ["SIM_TIMING", "PRESETS", "PLANT_NAMES", "make_plant", "describe"]
+__all__ = [
+    "SIM_TIMING",
+    "PRESETS",
+    "PLANT_NAMES",
+    "RANDOMIZATION",
+    "TRAIN_LAB_RATE",
+    "make_plant",
+    "randomized_plant",
+    "describe",
+]
 
 #: LINCS SIM control timing of the "sim" and "cps" presets: the plant integrates at 0.1 s, the
 #: policy is queried every 1 s +- 0.1 s (uniform) and its action takes effect 0.1 s after the
@@ -42,6 +52,31 @@ PRESETS: dict[str, tuple[str, Callable[[tuple[bool, ...] | None], Plant]]] = {
 }
 PLANT_NAMES = tuple(PRESETS)
 
+#: Per-episode domain randomization of the "cps" preset (``train.py --randomize``): dotted field
+#: paths of the CPS plant and uniform ranges around its defaults (in brackets). Timing: policy
+#: period jitter [0.1 s] and action latency [0.1 s] of the SIM timing; gusts: the OU std
+#: horizontal [0.04] and vertical [0.12 m/s^2] and correlation time [0.5 s]; tracking: the lab
+#: controller's PD gains [6.5, 4.0 horizontal; 12, 6 vertical], which set how far the
+#: quadrotor lags its reference; motion capture: position noise [0.15 mm]. The thrust lag
+#: (0.07 s) and the capture latency (15 ms) are static in the CPS plant (a discretization and a
+#: buffer length), so they stay at their defaults (docs/training.md).
+RANDOMIZATION: tuple[tuple[str, float, float], ...] = (
+    ("inner.timing.jitter", 0.0, 0.2),
+    ("inner.timing.latency", 0.05, 0.2),
+    ("gust.sigma_h", 0.02, 0.08),
+    ("gust.sigma_v", 0.06, 0.24),
+    ("gust.tau", 0.25, 1.0),
+    ("quad.kp_h", 4.5, 8.5),
+    ("quad.kd_h", 3.0, 5.0),
+    ("quad.kp_v", 9.0, 15.0),
+    ("quad.kd_v", 4.5, 7.5),
+    ("mocap.noise_std", 0.75e-4, 3.0e-4),
+)
+
+#: Lab rate of the randomized training plant, Hz (the "cps" preset's is 100 Hz; half the
+#: substeps make training twice as fast; the capture latency rounds to one 20 ms sample).
+TRAIN_LAB_RATE = 50.0
+
 
 def make_plant(
     name: str,
@@ -59,6 +94,15 @@ def make_plant(
         except ValueError as e:
             raise ValueError(f"plant {name!r} override {path} = {value!r}: {e}") from None
     return plant
+
+
+def randomized_plant(
+    name: str = "cps",
+    ranges: tuple[tuple[str, float, float], ...] = RANDOMIZATION,
+    overrides: Mapping[str, object] | None = None,
+) -> RandomizedPlant:
+    """The preset ``name`` (with ``overrides``) inside a RandomizedPlant drawing ``ranges``."""
+    return RandomizedPlant(inner=make_plant(name, overrides=overrides), ranges=tuple(ranges))
 
 
 def describe() -> str:

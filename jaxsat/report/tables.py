@@ -7,7 +7,13 @@ import math
 from jaxsat.metrics import format_cell
 from jaxsat.paper import EXPERIMENTS
 
-__all__ = ["PAPER", "TABLE_METRICS", "format_experiment_table", "percent_diff"]
+__all__ = [
+    "PAPER",
+    "TABLE_METRICS",
+    "format_compare_table",
+    "format_experiment_table",
+    "percent_diff",
+]
 
 #: Paper (Lei et al. 2025), tables of Exp 1-3: targets, time s, distance m, delta-v m/s.
 PAPER = EXPERIMENTS
@@ -69,4 +75,35 @@ def format_experiment_table(exp: str, results: dict[str, dict]) -> str:
         lines.append(row)
     runs = ", ".join(f"{c}: {results[c].get('runs', '-')}" for c in cols)
     lines.append(f"(runs per column: {runs})")
+    return "\n".join(lines)
+
+
+def format_compare_table(exp: str, results: dict[str, dict[str, dict]], plants) -> str:
+    """Several policies side by side on one experiment: results[policy][plant] -> summary.
+
+    Columns: per plant, one per policy (mean (sd)); with both sim and cps, the rows
+    ``CPS/SIM <metric> %`` give each policy's increase on the emulated lab over SIM."""
+    names = list(results)
+    cols = [(p, n) for p in plants for n in names if p in results[n]]
+    width = max(12, *(len(n) for n in names))
+    lines = [f"== {exp.upper()} =="]
+    lines.append(f"{'plant':<20}" + "".join(f" | {p:>{width}}" for p, _ in cols))
+    lines.append(f"{'policy':<20}" + "".join(f" | {n:>{width}}" for _, n in cols))
+    lines.append("-" * len(lines[-1]))
+    for name, label, fmt in TABLE_METRICS:
+        if not any(name in results[n][p] for p, n in cols):
+            continue
+        cells = [format_cell(results[n][p], name, fmt) for p, n in cols]
+        lines.append(f"{label:<20}" + "".join(f" | {c:>{width}}" for c in cells))
+    if "sim" in plants and "cps" in plants:
+        for name, label in (("time_s", "time"), ("distance_m", "distance"), ("delta_v", "dV")):
+            row = f"{'CPS/SIM ' + label + ' %':<20}"
+            for p, n in cols:
+                r = results[n]
+                sim, cps = r.get("sim", {}).get(name), r.get("cps", {}).get(name)
+                d = percent_diff(cps, sim) if p == "cps" else None
+                row += f" | {_fmt(d, '{:+.1f}'):>{width}}"
+            lines.append(row)
+    runs = ", ".join(f"{p}/{n}: {results[n][p].get('runs', '-')}" for p, n in cols)
+    lines.append(f"(runs: {runs})")
     return "\n".join(lines)

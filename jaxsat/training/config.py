@@ -11,11 +11,15 @@ import math
 
 from jaxsat.validation import check_positive, check_range
 
-__all__ = ["ACTIVATIONS", "PPOConfig", "PRESETS", "get_preset"]
+__all__ = ["ACTIVATIONS", "RTA_CHOICES", "PPOConfig", "PRESETS", "get_preset"]
 
 # Hidden-layer activations offered (keys of brax.training.networks.ACTIVATION; brax is not
 # imported here so that train.py can validate its arguments before jax starts).
 ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
+# The RTA filter inside the training env: "off" or a preset of jaxsat.rta.RTA_PRESETS (named
+# here so that train.py can validate --rta before jax starts; a test keeps the two in step).
+RTA_CHOICES = ("off", "pure", "default", "robust")
+MAX_RTA_OBSTACLES = 4  # jaxsat.envs.safe.MAX_OBSTACLES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +50,12 @@ class PPOConfig:
     train_accel_noise: float = 0.0  # m/s^2 per axis, held over each step
     train_pos_noise: float = 0.0  # m per axis, observation noise
     train_vel_noise: float = 0.0  # m/s per axis, observation noise
+    # safe and robust training (jaxsat.training.envs, docs/training.md). PPO trains the
+    # log-probability of the policy's proposed action; the plant executes the filtered one.
+    rta: str = "off"  # the RTA filter inside the training env: off, pure, default, robust
+    rta_penalty: float = 0.0  # reward weight of |u_filtered - u_policy| / f_c per step
+    rta_obstacles: int = 1  # other deputies on random crossing paths (with the filter on)
+    randomize: bool = False  # per-episode domain randomization on the emulated lab plant
 
     def __post_init__(self):
         o = "PPOConfig"
@@ -82,10 +92,25 @@ class PPOConfig:
 
         for f in ("train_accel_noise", "train_pos_noise", "train_vel_noise"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
+        if self.rta not in RTA_CHOICES:
+            raise ValueError(f"{o}.rta must be one of {', '.join(RTA_CHOICES)}, got {self.rta!r}")
+        check_positive(o, "rta_penalty", self.rta_penalty, allow_zero=True)
+        k = self.rta_obstacles
+        if not (isinstance(k, int) and not isinstance(k, bool) and 0 <= k <= MAX_RTA_OBSTACLES):
+            raise ValueError(
+                f"{o}.rta_obstacles must be an integer in [0, {MAX_RTA_OBSTACLES}], got {k!r}"
+            )
+        if not isinstance(self.randomize, bool):
+            raise ValueError(f"{o}.randomize must be a bool, got {self.randomize!r}")
         if self.activation not in ACTIVATIONS:
             raise ValueError(
                 f"{o}.activation must be one of {sorted(ACTIVATIONS)}, got {self.activation!r}"
             )
+
+    @property
+    def needs_x64(self) -> bool:
+        """The training env computes in float64 (the RTA filter, the J2 plant under the lab)."""
+        return self.rta != "off" or self.randomize
 
     @property
     def steps_per_update(self) -> int:

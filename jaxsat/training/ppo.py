@@ -165,22 +165,11 @@ def _checkpoint_fn(run: Run, brax_config, network_config: dict):
 
 
 def _training_envs(config: PPOConfig, env_params):
-    """(training env, eval env): the training env's CW plant inside a NoisyPlant when the
-    config asks for training-time disturbances; evaluation is noise-free."""
-    from jaxsat.envs import WaypointEnv
+    """(training env, eval env) per the config (``jaxsat.training.envs``): CW or the
+    randomized lab, training noise, the RTA filter with moving obstacles; evals noise-free."""
+    from jaxsat.training.envs import training_envs
 
-    env = eval_env = WaypointEnv(env_params)
-    if config.train_accel_noise or config.train_pos_noise or config.train_vel_noise:
-        from jaxsat.plants import NoisyPlant
-
-        noisy = NoisyPlant(
-            inner=env.plant,
-            accel_std=config.train_accel_noise,
-            pos_std=config.train_pos_noise,
-            vel_std=config.train_vel_noise,
-        )
-        env = WaypointEnv(env_params, plant=noisy)
-    return env, eval_env
+    return training_envs(config, env_params)
 
 
 def _network_config(config: PPOConfig, env) -> dict:

@@ -1,0 +1,60 @@
+"""train.py's safe and robust training options: --rta, --rta-penalty, --rta-obstacles,
+--randomize (``jaxsat.training.envs``; docs/training.md). Plain Python: no jax."""
+
+from __future__ import annotations
+
+import argparse
+
+from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES
+
+__all__ = ["add_safe_args", "safe_overrides", "changed_safe_args"]
+
+
+def add_safe_args(parser: argparse.ArgumentParser) -> None:
+    """The argument group (defaults None: the preset's values)."""
+    s = parser.add_argument_group(
+        "safe and robust training (the policy's proposed action is the one PPO trains; the "
+        "plant executes the filtered action)"
+    )
+    s.add_argument(
+        "--rta",
+        choices=RTA_CHOICES,
+        default=None,
+        help="RTA filter inside the training env (default off), with moving obstacles",
+    )
+    s.add_argument(
+        "--rta-penalty",
+        type=float,
+        default=None,
+        metavar="W",
+        help="reward weight of |u_filtered - u_policy| / f_c per step (default 0)",
+    )
+    s.add_argument(
+        "--rta-obstacles",
+        type=int,
+        default=None,
+        metavar="K",
+        help=f"other deputies on random crossing paths, 0..{MAX_RTA_OBSTACLES} (default 1)",
+    )
+    s.add_argument(
+        "--randomize",
+        action="store_true",
+        default=None,
+        help="train on the emulated lab with per-episode randomized timing, gusts, tracking "
+        "gains and capture noise (ranges: jaxsat/plants/registry.py RANDOMIZATION)",
+    )
+
+
+def safe_overrides(args) -> dict:
+    """PPOConfig field overrides from the parsed arguments (None: keep the preset's)."""
+    return {
+        "rta": args.rta,
+        "rta_penalty": args.rta_penalty,
+        "rta_obstacles": args.rta_obstacles,
+        "randomize": args.randomize,
+    }
+
+
+def changed_safe_args(args) -> bool:
+    """True when any of the options is given (a resumed run refuses them)."""
+    return any(v is not None for v in safe_overrides(args).values())

@@ -1,0 +1,65 @@
+"""The training and eval envs a PPOConfig asks for (``train_ppo``'s environments).
+
+Training plant, inside out:
+
+1. CW (the env's default), or with ``randomize`` the emulated lab of the "cps" preset at
+   ``TRAIN_LAB_RATE`` inside a ``RandomizedPlant`` drawing ``RANDOMIZATION`` per episode
+   (``jaxsat.plants.registry``: timing jitter and latency, gusts, tracking gains, capture
+   noise);
+2. a ``NoisyPlant`` when the config asks for training-time observation/process noise;
+3. with ``rta`` on, ``SafeWaypointEnv``: the RTA filter preset (fitted to the plant's timing by
+   ``jaxsat.experiment.rta_params``) between the policy and the plant, ``rta_obstacles`` other
+   deputies on random crossing paths and the intervention penalty ``rta_penalty``.
+
+The eval env (brax's evals during training) is noise-free CW; with the filter on it keeps the
+filter and the obstacles (its ``eval/episode_rta_active`` counts filtered steps per episode).
+"""
+
+from __future__ import annotations
+
+__all__ = ["training_envs", "training_plant"]
+
+
+def training_plant(config, env_params):
+    """The plant the training env steps (before the filter), per the config."""
+    from jaxsat.plants import NoisyPlant
+    from jaxsat.plants.registry import TRAIN_LAB_RATE, make_plant, randomized_plant
+
+    if config.randomize:
+        plant = randomized_plant("cps", overrides={"lab_rate": TRAIN_LAB_RATE})
+    else:
+        over = {"n": env_params.n, "dt": env_params.dt, "mass": env_params.mass}
+        plant = make_plant("cw", overrides={**over, "dtype": env_params.dtype})
+    if config.train_accel_noise or config.train_pos_noise or config.train_vel_noise:
+        plant = NoisyPlant(
+            inner=plant,
+            accel_std=config.train_accel_noise,
+            pos_std=config.train_pos_noise,
+            vel_std=config.train_vel_noise,
+        )
+    return plant
+
+
+def _safe_env(config, env_params, plant):
+    from jaxsat.envs import ObstacleParams, SafeWaypointEnv
+    from jaxsat.experiment import rta_params
+    from jaxsat.rta import RTAFilter
+
+    return SafeWaypointEnv(
+        env_params,
+        plant,
+        rta=RTAFilter(rta_params(plant, config.rta)),
+        penalty=config.rta_penalty,
+        obstacles=ObstacleParams(count=config.rta_obstacles),
+    )
+
+
+def training_envs(config, env_params):
+    """(training env, eval env) for a PPOConfig and WaypointParams (module docstring)."""
+    from jaxsat.envs import WaypointEnv
+
+    eval_env = WaypointEnv(env_params)
+    plant = training_plant(config, env_params)
+    if config.rta == "off":
+        return WaypointEnv(env_params, plant=plant), eval_env
+    return _safe_env(config, env_params, plant), _safe_env(config, env_params, eval_env.plant)
