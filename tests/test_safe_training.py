@@ -79,12 +79,9 @@ def test_training_randomization_ranges_bracket_the_cps_defaults():
 
 
 @pytest.fixture(scope="module")
-def safe_envs():
-    params = WaypointParams()
-    filt = RTAFilter(RTAParams())
-    envs = {w: SafeWaypointEnv(params, rta=filt, penalty=w) for w in (0.0, 0.5)}
-    step = {w: jax.jit(e.step) for w, e in envs.items()}
-    return params, envs, step
+def safe_env():
+    env = SafeWaypointEnv(WaypointParams(), rta=RTAFilter(RTAParams()), penalty=0.5)
+    return env, jax.jit(env.step)
 
 
 def test_obstacles_cross_the_trainee_line_and_change_every_episode():
@@ -110,28 +107,34 @@ def test_obstacles_cross_the_trainee_line_and_change_every_episode():
     assert a.shape == (4, 6) and not np.allclose(a[1:], b[1:])
 
 
-def test_filter_inside_env_executes_the_filtered_action_and_penalizes_the_difference(safe_envs):
-    params, envs, step = safe_envs
+def test_filter_inside_env_executes_the_filtered_action_and_penalizes_the_difference(safe_env):
+    env, step = safe_env
+    p = env.params
     start, goal = jnp.array([70.0, 0.0, 0.0]), jnp.array([-300.0, 0.0, 0.0])
     key = jax.random.PRNGKey(0)
     action = jnp.array([-1.0, 0.0, 0.0])  # straight at the chief, 70 m away at rest
-    out = {w: step[w](envs[w].reset_to(start, goal, key), action) for w in envs}
-    plain = WaypointEnv(params)
-    ref = plain.step(plain.reset_to(start, goal, key), action)
-    s0, s1 = out[0.0], out[0.5]
-    assert float(s0.metrics["rta_active"]) == 1.0
-    interv = float(s0.metrics["rta_intervention"])
+    s0 = env.reset_to(start, goal, key)
+    s1 = step(s0, action)
+    assert float(s1.metrics["rta_active"]) == 1.0
+    interv = float(s1.metrics["rta_intervention"])
     assert interv > 0.1  # the roundabout bias at least (0.5 N within 100 m)
-    # the plant executed the filtered thrust: the trainee's state differs from the unfiltered
-    rel_f = np.asarray(s0.pipeline_state.plant.rel[0])
-    rel_u = np.asarray(ref.pipeline_state.plant.rel[0])
-    assert np.linalg.norm(rel_f[3:] - rel_u[3:]) > 0.05
-    # reward: the same transition, less penalty * |u_f - u| / f_c
-    np.testing.assert_allclose(float(s0.reward) - float(s1.reward), 0.5 * interv, rtol=1e-5)
+    # the plant executed the filtered thrust, not the proposed one (exact CW step of each)
+    phi, gam = env.plant.matrices
+    rel0 = np.asarray(s0.pipeline_state.plant.rel[0])
+    rel1 = np.asarray(s1.pipeline_state.plant.rel[0])
+    unfiltered = np.asarray(phi) @ rel0 + np.asarray(gam) @ np.asarray(action * p.f_c)
+    assert np.linalg.norm(rel1[3:] - unfiltered[3:]) > 0.05
+    applied = np.linalg.lstsq(np.asarray(gam), rel1 - np.asarray(phi) @ rel0, rcond=None)[0]
+    np.testing.assert_allclose(np.linalg.norm(applied - action * p.f_c), interv, rtol=1e-3)
+    # reward: the paper's terms on the executed transition, less penalty * |u_f - u| / f_c
+    e0, e1 = np.linalg.norm(rel0[:3] - goal), np.linalg.norm(rel1[:3] - goal)
+    fast = np.linalg.norm(rel1[3:]) > min(p.eta * p.sigma * e1, p.speed_cap)
+    base = p.alpha / (e1 + 1) + p.beta * (e0 - e1) - p.nu * np.abs(rel1[3:]).sum() * fast
+    np.testing.assert_allclose(float(s1.reward), base - 0.5 * interv / p.f_c, rtol=1e-4)
     # far from every obstacle at rest the filter does not act and costs nothing
-    far = envs[0.5].reset_to(jnp.array([900.0, 900.0, 0.0]), jnp.array([800.0, 900.0, 0.0]), key)
+    far = env.reset_to(jnp.array([900.0, 900.0, 0.0]), jnp.array([800.0, 900.0, 0.0]), key)
     far = far.replace(pipeline_state=far.pipeline_state.replace(plant=_only_trainee(far)))
-    s = step[0.5](far, jnp.array([-0.5, 0.0, 0.0]))
+    s = step(far, jnp.array([-0.5, 0.0, 0.0]))
     assert float(s.metrics["rta_active"]) == 0.0
     assert float(s.metrics["rta_intervention"]) < 1e-9
 
@@ -191,6 +194,7 @@ def test_training_envs_per_config():
         (["--rta-obstacles", "9"], "rta_obstacles must be an integer in [0, 4]"),
         (["--rta-penalty", "-1"], "rta_penalty"),
         (["--resume", "RUN", "--randomize"], "cannot change a resumed run"),
+        (["--init-policy", "no_such_policy"], "not an exported policy"),
     ],
 )
 def test_train_cli_refuses_bad_safe_options(argv, message, capsys, tmp_path):
@@ -219,3 +223,19 @@ def test_evaluate_compares_policies_side_by_side(tmp_path, capsys):
     argv = ["scenario", "x.toml", "--policy", "ll_ppo", "ll_ppo_clean"]
     assert evaluate.main(argv) == 2
     assert "--policy takes one policy for scenario" in capsys.readouterr().err
+
+
+def test_policy_labels_and_warm_start_from_an_export():
+    from jaxsat.cli.compare import policy_label
+    from jaxsat.training.checkpoints import read_export_meta
+    from jaxsat.training.warmstart import WARM_COUNT, check_compatible, warm_start_params
+
+    assert policy_label("runs/rta-a/policy") == "rta-a"
+    assert policy_label("jaxsat/policies/ll_ppo/") == "ll_ppo"
+    net = dict(read_export_meta("ll_ppo")["network"])
+    norm, policy, value = warm_start_params("ll_ppo", net)
+    assert value is None and int(norm.count.lo) == WARM_COUNT
+    np.testing.assert_allclose(np.sqrt(norm.summed_variance / WARM_COUNT), norm.std, rtol=1e-6)
+    assert policy["params"]["hidden_0"]["kernel"].shape == (6, 64)
+    with pytest.raises(ValueError, match=r"policy_hidden = \[64, 64\], this run's \[16, 16\]"):
+        check_compatible(net, {**net, "policy_hidden": [16, 16]}, "ll_ppo")

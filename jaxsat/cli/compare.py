@@ -43,8 +43,12 @@ def multi_policy(args) -> bool:
 
 
 def policy_label(path) -> str:
-    """A short column name for a policy argument (its folder's name)."""
-    return Path(str(path).rstrip("/")).name or str(path)
+    """A short column name for a policy argument: its folder's name (a run's export folder
+    ``<run>/policy``: the run's name)."""
+    p = Path(str(path).rstrip("/"))
+    if p.name == "policy" and p.parent.name:
+        return p.parent.name
+    return p.name or str(path)
 
 
 def _labels(policies) -> list[str]:

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from jaxsat import compile_cache  # imports no jax
 from jaxsat.cli.parser import OneLineParser
-from jaxsat.cli.train_safe import add_safe_args, changed_safe_args, safe_overrides
+from jaxsat.cli.train_safe import add_safe_args, safe_arg_error, safe_overrides
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
@@ -168,6 +168,8 @@ def _fail(parser: argparse.ArgumentParser, msg: str) -> None:
 
 def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
     """The checks that need nothing but the arguments and the device count."""
+    if (msg := safe_arg_error(args)) is not None:
+        _fail(parser, msg)
     if args.timesteps is not None and args.timesteps <= 0:
         _fail(parser, f"--timesteps must be a positive integer, got {args.timesteps}")
     if args.num_envs is not None and args.num_envs <= 0:
@@ -182,11 +184,6 @@ def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
         changed = (args.activation, args.obs_norm, args.train_accel_noise)
         if any(v is not None for v in (*changed, args.train_pos_noise, args.train_vel_noise)):
             _fail(parser, "network and training-noise options cannot change a resumed run")
-        if changed_safe_args(args):
-            _fail(
-                parser,
-                "--rta, --rta-penalty, --rta-obstacles and --randomize cannot change a resumed run",
-            )
 
 
 @dataclasses.dataclass

@@ -1,5 +1,5 @@
 """train.py's safe and robust training options: --rta, --rta-penalty, --rta-obstacles,
---randomize (``jaxsat.training.envs``; docs/training.md). Plain Python: no jax."""
+--randomize, --init-policy (``jaxsat.training.envs``; docs/training.md). Plain Python: no jax."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 
 from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES
 
-__all__ = ["add_safe_args", "safe_overrides", "changed_safe_args"]
+__all__ = ["add_safe_args", "safe_overrides", "safe_arg_error"]
 
 
 def add_safe_args(parser: argparse.ArgumentParser) -> None:
@@ -43,6 +43,13 @@ def add_safe_args(parser: argparse.ArgumentParser) -> None:
         help="train on the emulated lab with per-episode randomized timing, gusts, tracking "
         "gains and capture noise (ranges: jaxsat/plants/registry.py RANDOMIZATION)",
     )
+    s.add_argument(
+        "--init-policy",
+        default=None,
+        metavar="DIR",
+        help="start from this exported policy (or a shipped name such as ll_ppo): its "
+        "normalizer and policy network; the value network starts fresh",
+    )
 
 
 def safe_overrides(args) -> dict:
@@ -52,9 +59,22 @@ def safe_overrides(args) -> dict:
         "rta_penalty": args.rta_penalty,
         "rta_obstacles": args.rta_obstacles,
         "randomize": args.randomize,
+        "init_policy": args.init_policy,
     }
 
 
-def changed_safe_args(args) -> bool:
-    """True when any of the options is given (a resumed run refuses them)."""
-    return any(v is not None for v in safe_overrides(args).values())
+def safe_arg_error(args) -> str | None:
+    """The message of the first bad option (None: all fine): a resumed run refuses them all;
+    --init-policy must name an exported policy."""
+    given = [k for k, v in safe_overrides(args).items() if v is not None]
+    if given and args.resume is not None:
+        return (
+            "--rta, --rta-penalty, --rta-obstacles, --randomize and --init-policy cannot "
+            "change a resumed run"
+        )
+    if args.init_policy is not None:
+        from jaxsat.training.checkpoints import EXPORT_META, resolve_policy_path
+
+        if not (resolve_policy_path(args.init_policy) / EXPORT_META).is_file():
+            return f"--init-policy {args.init_policy}: not an exported policy (no policy.json)"
+    return None

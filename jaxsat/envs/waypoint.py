@@ -225,7 +225,7 @@ class WaypointEnv(Env):
         u = jnp.where(jnp.isfinite(u), u, 0.0)
         actions = self._actions(es, u)
         ls, si = self.loop.step(LoopState(es.plant, es.key, es.acc, es.held), actions)
-        prev, rel = si.true_prev[0], si.true[0]
+        prev, rel = si.true_prev[0].astype(dt), si.true[0].astype(dt)  # a float64 plant
         t = si.t.astype(dt)
 
         err_prev = jnp.linalg.norm(prev[:3] - es.goal)

@@ -56,6 +56,7 @@ class PPOConfig:
     rta_penalty: float = 0.0  # reward weight of |u_filtered - u_policy| / f_c per step
     rta_obstacles: int = 1  # other deputies on random crossing paths (with the filter on)
     randomize: bool = False  # per-episode domain randomization on the emulated lab plant
+    init_policy: str = ""  # start from this exported policy ("" : random init); warmstart.py
 
     def __post_init__(self):
         o = "PPOConfig"
@@ -100,6 +101,8 @@ class PPOConfig:
             raise ValueError(
                 f"{o}.rta_obstacles must be an integer in [0, {MAX_RTA_OBSTACLES}], got {k!r}"
             )
+        if not isinstance(self.init_policy, str):
+            raise ValueError(f"{o}.init_policy must be a path string, got {self.init_policy!r}")
         if not isinstance(self.randomize, bool):
             raise ValueError(f"{o}.randomize must be a bool, got {self.randomize!r}")
         if self.activation not in ACTIVATIONS:

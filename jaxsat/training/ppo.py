@@ -200,6 +200,17 @@ def _schedule(run: Run, remaining_evals: int) -> dict:
     }
 
 
+def _warm_start(run: Run, network_config: dict) -> dict:
+    """brax arguments starting a new run from ``config.init_policy`` (a resumed run restores
+    its own checkpoint instead): ``jaxsat.training.warmstart``."""
+    if not run.config.init_policy or run.restore is not None:
+        return {}
+    from jaxsat.training.warmstart import warm_start_params
+
+    params = warm_start_params(run.config.init_policy, network_config)
+    return {"restore_params": params, "restore_value_fn": False}
+
+
 def train_ppo(
     config: PPOConfig,
     run_dir: str | os.PathLike,
@@ -269,6 +280,7 @@ def train_ppo(
             progress_fn=progress,
             policy_params_fn=_checkpoint_fn(run, brax_config, network_config),
             **_schedule(run, remaining_evals),
+            **_warm_start(run, network_config),
         )
     return TrainResult(
         run_dir=run.run_dir,
