@@ -239,3 +239,17 @@ def test_policy_labels_and_warm_start_from_an_export():
     assert policy["params"]["hidden_0"]["kernel"].shape == (6, 64)
     with pytest.raises(ValueError, match=r"policy_hidden = \[64, 64\], this run's \[16, 16\]"):
         check_compatible(net, {**net, "policy_hidden": [16, 16]}, "ll_ppo")
+
+
+def test_fuel_cost_subtracts_the_steps_delta_v():
+    start, goal = jnp.array([100.0, 0.0, 0.0]), jnp.array([-100.0, 0.0, 0.0])
+    action = jnp.array([-1.0, 0.5, 0.0])
+    out = {}
+    for w in (0.0, 0.02):
+        env = WaypointEnv(WaypointParams(fuel_cost=w))
+        out[w] = env.step(env.reset_to(start, goal, jax.random.PRNGKey(0)), action)
+    dv = float(out[0.0].pipeline_state.delta_v)
+    np.testing.assert_allclose(dv, np.sqrt(1.25), rtol=1e-6)  # |u| / m * 1 s
+    np.testing.assert_allclose(float(out[0.0].reward - out[0.02].reward), 0.02 * dv, rtol=1e-5)
+    with pytest.raises(ValueError, match="fuel_cost"):
+        WaypointParams(fuel_cost=-1.0)

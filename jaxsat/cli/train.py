@@ -152,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--eta", type=float, default=None, help="speed-limit factor")
     g.add_argument("--success-bonus", type=float, default=None, help="terminal success reward")
     g.add_argument("--step-cost", type=float, default=None, help="per-step cost")
+    g.add_argument("--fuel-cost", type=float, default=None, help="reward weight of delta-v, s/m")
     g.add_argument(
         "--speed-cap",
         type=float,
@@ -244,6 +245,7 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
         "eta": args.eta,
         "success_bonus": args.success_bonus,
         "step_cost": args.step_cost,
+        "fuel_cost": args.fuel_cost,
         "speed_cap": args.speed_cap,
     }
     env_over = {k: v for k, v in env_over.items() if v is not None}

@@ -3,7 +3,7 @@
 Observation O = ((dr - dr_g) / 1000, dv)  (6,), float32
 Action      u in [-1, 1]^3 (clipped), thrust = u * f_c  N per axis
 Reward      alpha / (|e| + 1) + beta (|e_prev| - |e|) - nu |dv|_1 * 1{|dv| > v_lim}
-            + success_bonus * 1{success} - step_cost,   e = dr - dr_g,
+            + success_bonus * 1{success} - step_cost - fuel_cost * dV,   e = dr - dr_g,
             v_lim = min(eta sigma |e|, speed_cap)
 Termination success |e| < success_radius; out of bounds (any |dr_k| > position_bound);
             time >= max_time is a truncation (info['time_limit'] = 1), not a failure terminal.
@@ -58,6 +58,7 @@ class WaypointParams:
     speed_cap: float = 8.0  # m/s, upper bound of the speed limit (addition; inf: the paper's)
     success_bonus: float = 0.1  # terminal reward on success (addition to the paper's reward)
     step_cost: float = 0.0  # per-step cost (alternative remedy for the parking trap)
+    fuel_cost: float = 0.0  # s/m, weight of the step's delta-v |u|/m dt (addition; 0: none)
     success_radius: float = 10.0  # m (15 m in the LINCS experiments)
     max_time: float = 500.0  # s, truncation
     position_bound: float = 1500.0  # m, out of bounds if any |dr_k| exceeds it
@@ -70,7 +71,7 @@ class WaypointParams:
         o = "WaypointParams"
         for f in ("n", "dt", "mass", "f_c", "sigma", "success_radius", "max_time"):
             check_positive(o, f, getattr(self, f))
-        for f in ("alpha", "beta", "nu", "eta", "success_bonus", "step_cost"):
+        for f in ("alpha", "beta", "nu", "eta", "success_bonus", "step_cost", "fuel_cost"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
         cap = self.speed_cap
         if isinstance(cap, bool) or not (isinstance(cap, (int, float)) and cap > 0):
@@ -241,6 +242,7 @@ class WaypointEnv(Env):
             - p.nu * jnp.sum(jnp.abs(rel[3:])) * fast
             + p.success_bonus * success
             - p.step_cost
+            - p.fuel_cost * si.delta_v[0].astype(dt)
             - self._penalty(si)
         )
         done = success | oob | timeout
