@@ -253,3 +253,14 @@ def test_fuel_cost_subtracts_the_steps_delta_v():
     np.testing.assert_allclose(float(out[0.0].reward - out[0.02].reward), 0.02 * dv, rtol=1e-5)
     with pytest.raises(ValueError, match="fuel_cost"):
         WaypointParams(fuel_cost=-1.0)
+
+
+def test_shipped_safe_and_robust_policies_record_their_recipes():
+    import jaxsat
+
+    rta = jaxsat.load_policy("ll_ppo_rta").meta
+    assert rta["ppo"]["rta"] == "robust" and rta["ppo"]["rta_penalty"] == 0.02
+    assert rta["final_fresh_episodes"]["success_rate"] == 1.0
+    rob = jaxsat.load_policy("ll_ppo_robust").meta
+    assert rob["ppo"]["randomize"] and rob["ppo"]["init_policy"] == "ll_ppo"
+    assert rob["final_fresh_episodes"]["success_rate"] == 1.0

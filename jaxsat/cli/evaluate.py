@@ -4,6 +4,7 @@
     evaluate.py                              # = evaluate.py run: Exp 1-3 x {cw, sim, cps}
     evaluate.py --runs 32 --json out.json    # run's options work without the word "run"
     evaluate.py --policy runs/<run>/policy   # a policy you trained (train.py --export DIR)
+    evaluate.py --policy ll_ppo ll_ppo_rta   # several policies side by side (run, baseline)
     evaluate.py baseline --trials 10000 --json baseline.json
     evaluate.py scenario my_scenario.toml --runs 64   # docs/scenarios.md: the file format
     evaluate.py sweep sweep.toml             # Monte Carlo factor sweep (docs/sweeps.md)
