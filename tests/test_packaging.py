@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_shipped_policies_live_in_the_package():
     pkg = Path(jaxsat.__file__).resolve().parent
     assert ck.SHIPPED_POLICY_DIR.resolve().is_relative_to(pkg)
-    for name in ("ll_ppo", "ll_ppo_clean"):
+    for name in ("ll_ppo", "ll_ppo_clean", "ll_ppo_rta", "ll_ppo_robust"):
         assert (pkg / "policies" / name / "params.npz").is_file()
     # old spellings still name the shipped policies
     assert ck.resolve_policy_path("ll_ppo_clean") == ck.SHIPPED_POLICIES / "ll_ppo_clean"
