@@ -255,3 +255,24 @@ def configure_jax(args=None) -> None:
     jax.config.update("jax_enable_x64", True)
     compile_cache.configure(enabled=not getattr(args, "no_cache", False))
     quiet_brax_import()
+
+
+def write_run_results(out: Path, root, args, results: dict, tables: str, t_start: float) -> int:
+    """The end of run and inspection: print the tables, write tables.txt, results.json,
+    results.csv (and --json), say what was written; the exit status (``_nonfinite_exit``)."""
+    import time
+
+    print("\n" + tables)
+    (out / "tables.txt").write_text(tables + "\n")
+    _write_json(out / "results.json", results)
+    _write_results_csv(out / "results.csv", results)
+    if args.json:
+        _write_json(args.json, results)
+    print(
+        f"\nwrote {out}/: results.json, results.csv, tables.txt, manifest.json"
+        + ("" if args.no_figures else ", figures/*.png")
+        + (f" (and {args.json})" if args.json else "")
+        + (f"; {root / 'latest'} points at it" if root is not None else "")
+        + f" in {time.perf_counter() - t_start:.0f} s"
+    )
+    return _nonfinite_exit(results)

@@ -9,6 +9,7 @@
     evaluate.py scenario my_scenario.toml --runs 64   # docs/scenarios.md: the file format
     evaluate.py sweep sweep.toml             # Monte Carlo factor sweep (docs/sweeps.md)
     evaluate.py rare rare.toml --json p.json # rare-event probability (docs/rare.md)
+    evaluate.py inspection --runs 64         # HL inspection planners (docs/inspection.md)
 
 run and scenario write a new folder results/<timestamp>-<what>/ (results.json, results.csv,
 tables.txt, manifest.json, figures) and point results/latest at it; --out DIR writes there
@@ -40,23 +41,22 @@ from jaxsat.cli.common import (
     _exit_on_sigint,
     _folder,
     _interrupted_line,
-    _nonfinite_exit,
     _one_line,
     _plant_presets,
     _positive_int,
     _rerun_hint,
     _seed,
     _State,
-    _write_json,
-    _write_results_csv,
     add_bounds_options,
     baseline_metrics,
     configure_jax,
     interaction_check,
     max_memory,
     no_cache,
+    write_run_results,
 )
 from jaxsat.cli.compare import cmd_compare, multi_policy
+from jaxsat.cli.inspection import add_inspection_parser
 from jaxsat.cli.output import (
     check_file_target,
     make_manifest,
@@ -174,20 +174,7 @@ def cmd_run(args) -> int:
     checks = interaction_check(per_agent)
     if checks:
         tables += "\n\n" + checks
-    print("\n" + tables)
-    (out / "tables.txt").write_text(tables + "\n")
-    _write_json(out / "results.json", results)
-    _write_results_csv(out / "results.csv", results)
-    if args.json:
-        _write_json(args.json, results)
-    print(
-        f"\nwrote {out}/: results.json, results.csv, tables.txt, manifest.json"
-        + ("" if args.no_figures else ", figures/*.png")
-        + (f" (and {args.json})" if args.json else "")
-        + (f"; {root / 'latest'} points at it" if root is not None else "")
-        + f" in {time.perf_counter() - t_start:.0f} s"
-    )
-    return _nonfinite_exit(results)
+    return write_run_results(out, root, args, results, tables, t_start)
 
 
 class _Parser(OneLineParser):
@@ -368,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     no_cache(q)
     add_bounds_options(q)
     q.set_defaults(fn=cmd_rare)
+    add_inspection_parser(sub, common)
     return ap
 
 

@@ -300,6 +300,11 @@ def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_
 
 
 def main(argv=None) -> int:
+    rest = list(sys.argv[1:] if argv is None else argv)
+    if rest[:1] == ["hl"]:  # the HL inspection planner (jaxsat.cli.train_hl)
+        from jaxsat.cli.train_hl import main as hl_main
+
+        return hl_main(rest[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.preset is None and args.resume is None:
