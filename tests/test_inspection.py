@@ -146,9 +146,9 @@ def small_runs(ll_policy):
     from jaxsat.inspection import make_planner, run_inspection_batch
 
     p = InspectionParams(**SMALL)
-    return {
-        n: run_inspection_batch("cw", ll_policy, make_planner(n), p, runs=4, seed=1)
-        for n in ("greedy", "assign")
+    return {  # greedy without the RTA (the sweep test below reuses its program), assign with it
+        n: run_inspection_batch("cw", ll_policy, make_planner(n), p, rta=rta, runs=4, seed=1)
+        for n, rta in (("greedy", None), ("assign", "default"))
     }
 
 
@@ -166,8 +166,10 @@ def test_small_task_covers_every_point_consistently(small_runs):
         assert np.all(owner >= 0) and np.all(np.isfinite(pt))
         np.testing.assert_allclose(r["coverage_time_s"], pt.max(-1))  # the last point's time
         assert np.all(r["per_agent_targets"].sum(-1) == 6)
-        assert np.all(r["decisions"] >= 6 - 2) and np.all(r["min_separation_m"] >= 49.5)
-        assert np.all(r["coverage_time_s"] < 1500.0) and np.all(r["max_speed"] <= 3.05)
+        assert np.all(r["decisions"] >= 6 - 2) and np.all(r["coverage_time_s"] < 1500.0)
+    r = small_runs["assign"]  # the RTA keeps its limits
+    assert np.all(r["min_separation_m"] >= 49.5) and np.all(r["min_chief_distance_m"] >= 49.5)
+    assert np.all(r["max_speed"] <= 3.05) and np.all(r["rta_active_fraction"] > 0)
 
 
 def test_record_buffer_holds_every_decision(ll_policy):
@@ -259,3 +261,22 @@ def test_cli_writes_planner_plant_json(tmp_path, capsys):
     for k in ("coverage_time_s", "coverage_time_s_max", "delta_v", "min_separation_m_min"):
         assert m[k] is not None
     assert "inspection on the CW plant" in (tmp_path / "res" / "tables.txt").read_text()
+
+
+def test_inspection_sweep_validates_writes_and_resumes(tmp_path, small_runs, ll_policy):
+    from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
+
+    base = {"name": "t", "task": "inspection", "plant": "cw", "rta": "none", "replicates": 2}
+    with pytest.raises(ValueError, match="unknown sweep factor 'agents'"):
+        InspectionSweep({**base, "factors": {"agents": [1, 2]}})
+    with pytest.raises(ValueError, match=r"n_agents = 7.*n_agents must be an integer in \[1, 6\]"):
+        InspectionSweep({**base, "factors": {"n_agents": [2, 7]}})
+    small = {k: [v] for k, v in SMALL.items() if k != "semi_axis_x"}
+    d = InspectionSweep({**base, "factors": {**small, "semi_axis_x": [110.0, 130.0]}})
+    out = inspection_sweep(d, ll_policy, tmp_path / "s.csv", log=lambda s: None)
+    rows = out.read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 and rows[0].startswith("point,replicate,")
+    inspection_sweep(d, ll_policy, out, log=lambda s: None)  # resumed: nothing left to run
+    assert out.read_text().splitlines() == rows
+    cov = [float(r.split(",")[rows[0].split(",").index("coverage")]) for r in rows[1:]]
+    assert cov == [1.0] * 4

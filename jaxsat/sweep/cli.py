@@ -56,7 +56,13 @@ def make_executor(args):
 def main(args) -> int:
     """``evaluate.py sweep``: args.config, args.out, args.policy, args.chunk."""
     import jaxsat
+    from jaxsat.validation import read_mapping_file
 
+    doc = read_mapping_file(args.config, "sweep design")
+    if doc.get("task") == "inspection":  # HL inspection planners (jaxsat.sweep.inspection)
+        from jaxsat.sweep.inspection import main as inspection_main
+
+        return inspection_main(args, doc)
     design = load_design(args.config)
     out = Path(args.out) if args.out else _default_out(design)
     preset = getattr(args, "rta", None) or "default"

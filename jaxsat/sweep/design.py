@@ -81,10 +81,12 @@ class Levels:
         return d
 
 
-def _parse_levels(name: str, spec, design_kind: str) -> Levels:
-    if name not in FACTORS:
-        raise ValueError(f"unknown sweep factor {name!r}; known factors: {', '.join(FACTORS)}")
-    f = FACTORS[name]
+def _parse_levels(name: str, spec, design_kind: str, factors=None) -> Levels:
+    """A factor's levels from the design file (factors: the factor table, default FACTORS)."""
+    factors = FACTORS if factors is None else factors
+    if name not in factors:
+        raise ValueError(f"unknown sweep factor {name!r}; known factors: {', '.join(factors)}")
+    f = factors[name]
     where = f"sweep factor {name!r}"
     if isinstance(spec, dict):
         bad = set(spec) - {"values", "min", "max", "num", "log"}
@@ -96,7 +98,7 @@ def _parse_levels(name: str, spec, design_kind: str) -> Levels:
         if "values" in spec:
             if set(spec) - {"values"}:
                 raise ValueError(f"{where}: give either values or min/max, not both")
-            return _parse_levels(name, spec["values"], design_kind)
+            return _parse_levels(name, spec["values"], design_kind, factors)
         if f.kind in ("bool", "choice"):
             raise ValueError(f"{where}: a {f.kind} factor takes a list of levels, not a range")
         if "min" not in spec or "max" not in spec:

@@ -25,8 +25,18 @@ from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.plants.timing import Timing
 from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
 from jaxsat.scenarios import EXPERIMENTS
+from jaxsat.tasks.inspection_geometry import InspectionParams
+from jaxsat.tasks.planners import PLANNER_NAMES
 
-__all__ = ["Factor", "FACTORS", "ROLES", "find_path", "plant_path", "factor_table_markdown"]
+__all__ = [
+    "Factor",
+    "FACTORS",
+    "INSPECTION_FACTORS",
+    "ROLES",
+    "find_path",
+    "plant_path",
+    "factor_table_markdown",
+]
 
 
 ROLES = {
@@ -160,6 +170,38 @@ def _config_factors():
 FACTORS: dict[str, Factor] = {f.name: f for f in _SCENARIO + _config_factors()}
 
 
+def _inspection_factors():
+    """The inspection sweep's factors: the planner, the plant and RTA preset, and every
+    InspectionParams field under its own name (counts are structure, the numbers data)."""
+    out = [
+        Factor("planner", "choice", "inspection", "structure", "HL planner", PLANNER_NAMES),
+        FACTORS["plant"],
+        FACTORS["rta_preset"],
+    ]
+    for f in dataclasses.fields(InspectionParams):
+        kind = _kind(f.default)
+        if kind is None or f.name == "max_decisions":
+            continue
+        role = _role(InspectionParams, f.name, f.default)
+        out.append(
+            Factor(
+                f.name,
+                kind,
+                "inspection",
+                role,
+                f"InspectionParams.{f.name}",
+                (),
+                f.name,
+                InspectionParams,
+            )
+        )
+    return {f.name: f for f in out}
+
+
+#: Factors of an inspection sweep (a design with ``task = "inspection"``, docs/inspection.md).
+INSPECTION_FACTORS: dict[str, Factor] = _inspection_factors()
+
+
 def find_path(obj, cls, prefix: str = "") -> str | None:
     """Dotted path of the first instance of `cls` in obj's dataclass fields ("" for obj)."""
     if isinstance(obj, cls):
@@ -181,9 +223,10 @@ def plant_path(factor: Factor, plant) -> str | None:
     return None if where is None else where + factor.field
 
 
-def factor_table_markdown() -> str:
-    """The factor table as Markdown (docs/sweeps.md holds its output)."""
+def factor_table_markdown(table=None) -> str:
+    """The factor table as Markdown (docs/sweeps.md holds its output; docs/inspection.md that
+    of INSPECTION_FACTORS)."""
     rows = ["| factor | kind | acts on | role | field |", "|---|---|---|---|---|"]
-    for f in FACTORS.values():
+    for f in (FACTORS if table is None else table).values():
         rows.append(f"| `{f.name}` | {f.kind} | {f.target} | {ROLES[f.role]} | {f.doc} |")
     return "\n".join(rows)
