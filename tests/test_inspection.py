@@ -141,6 +141,14 @@ def test_valid_mask_and_planners_choices():
     assert int(j) == int(c[list(r).index(0)])
 
 
+def test_timed_out_point_goes_to_another_agent():
+    covered = jnp.zeros(5, bool)
+    target, banned = jnp.array([-1, -1]), jnp.array([2, -1])
+    assert not bool(_valid(covered, target, 0, banned)[2])  # agent 0 timed out on point 2
+    assert bool(_valid(covered, target, 1, banned)[2])  # agent 1 may take it
+    assert bool(_valid(covered, jnp.array([-1]), 0, jnp.array([2]))[2])  # a lone agent retries
+
+
 @pytest.fixture(scope="module")
 def small_runs(ll_policy):
     from jaxsat.inspection import make_planner, run_inspection_batch
@@ -247,6 +255,7 @@ def test_cli_bad_input_exits_2_before_compiling(capsys):
     assert "n_agents must be an integer in [1, 6]" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_cli_writes_planner_plant_json(tmp_path, capsys):
     from jaxsat.cli.evaluate import main
 

@@ -9,9 +9,10 @@ Parameters, graph and geometry: ``jaxsat.tasks.inspection_geometry``.
 - **Decisions**: an agent without a target asks the planner for one, at the start, when its
   target is inspected (by itself or another agent), or when its waypoint task times out
   (``waypoint_timeout`` s). Agents decide one after another within a tick, so each sees the
-  others' fresh targets. A point is *valid* for an agent when it is not inspected and no other
-  agent targets it; an agent with no valid point holds its position (idle time) until one
-  frees up. The episode ends at full coverage or at ``horizon`` s.
+  others' fresh targets. A point is *valid* for an agent when it is not inspected, no other
+  agent targets it and (in a team) it is not the point the agent last timed out on, which
+  goes to another agent; an agent with no valid point holds its position (idle time) until
+  one frees up. The episode ends at full coverage or at ``horizon`` s.
 
     summary, extras = run_batch(loop, planner, params, keys, num_steps)   # (R,) per run
 
@@ -50,12 +51,16 @@ SUMMARY_METRICS = (
 )
 
 
-def _valid(covered, target, k):
-    """Points valid for agent k: not covered, not targeted by another agent (P,)."""
-    P = covered.shape[0]
-    others = jnp.where(jnp.arange(target.shape[0]) == k, -1, target)
+def _valid(covered, target, k, banned=None):
+    """Points valid for agent k (P,): not covered, not targeted by another agent, and (with
+    more than one agent) not the point agent k last timed out on (banned (A,), -1: none)."""
+    P, A = covered.shape[0], target.shape[0]
+    others = jnp.where(jnp.arange(A) == k, -1, target)
     targeted = jnp.zeros(P, bool).at[jnp.where(others >= 0, others, P)].set(True, mode="drop")
-    return ~covered & ~targeted
+    ok = ~covered & ~targeted
+    if banned is not None and A > 1:
+        ok = ok & (jnp.arange(P) != banned[k])
+    return ok
 
 
 def _goal(target, hold, points):
@@ -65,7 +70,7 @@ def _goal(target, hold, points):
 def _needs(c):
     """(A,) agents of one run that need a decision now (in agent order)."""
     A = c["target"].shape[0]
-    valid = jax.vmap(lambda k: _valid(c["covered"], c["target"], k))(jnp.arange(A))
+    valid = jax.vmap(lambda k: _valid(c["covered"], c["target"], k, c["banned"]))(jnp.arange(A))
     return (c["target"] < 0) & valid.any(-1) & ~c["done"]
 
 
@@ -79,7 +84,7 @@ def _view(c, geo, k, horizon):
         target=c["target"],
         goal=_goal(c["target"], c["hold"], points),
         covered=c["covered"],
-        valid=_valid(c["covered"], c["target"], k),
+        valid=_valid(c["covered"], c["target"], k, c["banned"]),
         points=points,
         adjacency=adj,
         t=c["t"],
@@ -87,7 +92,7 @@ def _view(c, geo, k, horizon):
     )
 
 
-_DECISION_KEYS = ("meas", "target", "hold", "covered", "t", "done")
+_DECISION_KEYS = ("meas", "target", "hold", "covered", "t", "done", "banned")
 
 
 def _decide(planner, params, geo, c, buf, key, width):
@@ -123,6 +128,7 @@ def _decide(planner, params, geo, c, buf, key, width):
             **c,
             "target": c["target"].at[rows, cols].set(j, mode="drop"),
             "wp_time": c["wp_time"].at[rows, cols].set(0.0, mode="drop"),
+            "banned": c["banned"].at[rows, cols].set(-1, mode="drop"),
             "decisions": c["decisions"].at[rows].add(1, mode="drop"),
         }
         if buf is not None:
@@ -160,6 +166,7 @@ def _init(loop: ClosedLoop, params: InspectionParams, start, key):
         "meas": loop.observe(ls),
         "t": jnp.zeros((), f),
         "target": -jnp.ones(A, jnp.int32),
+        "banned": -jnp.ones(A, jnp.int32),
         "hold": true0[:, :3],
         "wp_time": zA,
         "covered": jnp.zeros(P, bool),
@@ -212,6 +219,7 @@ def _tick(loop: ClosedLoop, params: InspectionParams, geo, c):
         "meas": si.meas,
         "t": jnp.where(run, t2, c["t"]),
         "target": jnp.where(release, -1, tgt),
+        "banned": jnp.where(timeout, tgt, c["banned"]),
         "hold": jnp.where(release[:, None], pos, c["hold"]),
         "wp_time": jnp.where(release, 0.0, wp_time),
         "covered": covered,
