@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=64,
         help="fresh episodes comparing the planner with greedy and assign (0 skips)",
     )
+    from jaxsat import compile_cache  # imports no jax
+
+    compile_cache.add_option(p)
     return p
 
 
@@ -157,6 +160,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     cfg, run_dir, seed = _plan(p, args)
     configure_process()
+    from jaxsat import compile_cache
+
+    compile_cache.configure(enabled=not args.no_cache)
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the RTA filter computes in float64
