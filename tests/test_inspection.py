@@ -61,7 +61,7 @@ def test_starts_on_scaled_ellipsoid_apart_and_at_rest():
     [
         ("n_agents", 7, r"n_agents must be an integer in \[1, 6\]"),
         ("n_points", 2, r"n_points must be >= n_agents"),
-        ("semi_axis_y", -5.0, r"semi_axis_y must be a finite number in \[1.0, 100000.0\]"),
+        ("semi_axis_y", -5.0, r"semi_axis_y must be a finite number in \[1, 100000\]"),
         ("geometry_spread", 0.95, r"geometry_spread"),
         ("neighbours", 20, r"neighbours must be in \[1, n_points - 1\]"),
     ],
