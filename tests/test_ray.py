@@ -105,9 +105,10 @@ def test_a_killed_driver_resumes_to_the_same_table(local, cluster, tmp_path):
     ]
     env = os.environ | {"PYTHONPATH": str(ROOT)}
     log = (tmp_path / "driver.log").open("w")
-    p = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
+    p = subprocess.Popen([*cmd, "pause"], env=env, stdout=log, stderr=log)
     t0 = time.time()
     while not list(out.glob("part-*.parquet")):  # killed once the first chunk is on disk
+        # (the driver then waits before the next: the kill lands mid-sweep however fast)
         assert p.poll() is None, (tmp_path / "driver.log").read_text()[-2000:]
         assert time.time() - t0 < 300, (tmp_path / "driver.log").read_text()[-2000:]
         time.sleep(0.2)
