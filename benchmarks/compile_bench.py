@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -107,16 +106,6 @@ def _run(what: list[str], cache_root: Path, tmp: Path) -> dict:
     return stats
 
 
-def _cpu() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.lower().startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--child"]:
@@ -129,7 +118,13 @@ def main(argv=None) -> int:
     ap.add_argument("--sweep-runs", type=int, default=2048)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args(argv)
-    res: dict = {"cpu": _cpu(), "cores": os.cpu_count(), "load_before": os.getloadavg()[0]}
+    from jaxsat.compile_cache import cpu_description  # imports no jax
+
+    res: dict = {
+        "cpu": cpu_description()["model"],
+        "cores": os.cpu_count(),
+        "load_before": os.getloadavg()[0],
+    }
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         if not a.skip_evaluate:
