@@ -168,6 +168,11 @@ def scenario_task(scenario: Scenario) -> WaypointTask:
     )
 
 
+def run_keys(seed: int, runs: int) -> jax.Array:
+    """The Monte Carlo keys of `runs` runs from `seed` (runs, 2): run i's key is row i."""
+    return jax.random.split(jax.random.PRNGKey(seed), runs)
+
+
 @functools.partial(jax.jit, static_argnames=("num_steps", "trajectory", "mesh"))
 def _run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps, trajectory, mesh=None):
     def batch(keys, loop, task):
@@ -216,7 +221,7 @@ def run_scenario(
     rta = make_filter(scenario) if (rta is None and scenario.rta) else rta
     config = controller_for(policy, plant, config)
     if keys is None:
-        keys = jax.random.split(jax.random.PRNGKey(seed), runs)
+        keys = run_keys(seed, runs)
     num_steps = horizon_steps(scenario.horizon_s, plant.dt)
     n_keys = keys.shape[0]
     if mesh is not None:
@@ -246,7 +251,7 @@ def run_scenario_drawn(
         res = run_scenario(scenario, policy, runs=runs, seed=seed, trajectory=True, **kw)
         return {k: v for k, v in res.items() if k != "trajectory"}, res
     res = run_scenario(scenario, policy, runs=runs, seed=seed, **kw)
-    keys = jax.random.split(jax.random.PRNGKey(seed), runs)[:figure_runs]
+    keys = run_keys(seed, runs)[:figure_runs]
     return res, run_scenario(scenario, policy, keys=keys, trajectory=True, **kw)
 
 

@@ -17,7 +17,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxsat.experiment import controller_for, rta_params
+from jaxsat.experiment import controller_for, rta_params, run_keys
 from jaxsat.loop import ClosedLoop, horizon_steps
 from jaxsat.plants.registry import make_plant
 from jaxsat.tasks.inspection import SUMMARY_METRICS, InspectionParams, run_batch
@@ -108,7 +108,7 @@ def run_inspection_batch(
     check_geometry(params, rta)
     config = controller_for(policy, plant, config)
     loop = ClosedLoop(plant, policy=policy, rta=rta, controller=config)
-    keys = jax.random.split(jax.random.PRNGKey(seed), runs)
+    keys = run_keys(seed, runs)
     num_steps = horizon_steps(float(params.horizon), plant.dt)
     summary, traj = _run_batch(loop, planner, params, keys, num_steps, trajectory)
     out = {k: np.asarray(v) for k, v in summary.items()}
