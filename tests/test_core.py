@@ -178,3 +178,36 @@ def test_baseline_runs_a_policy_at_its_trained_constants():
     with pytest.raises(ValueError, match="f_c"):
         baseline_params(pol, WaypointParams())
     assert baseline_params(lambda o: o) == WaypointParams()  # a bare callable: the defaults
+
+
+def test_runs_of_per_run_loops_are_each_runs_own_task():
+    """run_runs (the sweeps' batch: one while loop, the tick vmapped over runs with their own
+    filter radius and starts) gives each run what run_task gives it alone, tick for tick."""
+    from jaxsat.params import stack
+    from jaxsat.tasks.waypoints import run_runs, run_task, task_from_arrays
+
+    def policy(obs):  # a proportional pull to the waypoint, saturating in the actuator box
+        return -jnp.tanh(obs[..., :3] * 3.0 + obs[..., 3:] * 6.0)
+
+    radii = (40.0, 55.0, 70.0)
+    tasks = [
+        task_from_arrays(
+            [[s, 0.0, 0.0], [-s, 10.0, 0.0]], [[[0.0, -s, 0.0]], [[0.0, s, 0.0]]], [1, 1], 60.0, 5.0
+        )
+        for s in (90.0, 120.0, 150.0)
+    ]
+    filters = [RTAFilter(RTAParams(r_c=r), qp_iters=6, qp_iters_second=6) for r in radii]
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+
+    def loop(filt):
+        return ClosedLoop(CWPlant(), policy=policy, rta=filt, controller=Controller(f_c=1.0))
+
+    xs = (stack([f.params for f in filters]), stack(tasks))
+    make = lambda x: (loop(RTAFilter(x[0], qp_iters=6, qp_iters_second=6)), x[1])
+    got = jax.jit(lambda k, x: run_runs(make, k, x, 40)[0])(keys, xs)
+    one = jax.jit(lambda f, t, k: run_task(loop(f), t, k, 40)[0])
+    for i in range(3):
+        want = one(filters[i], tasks[i], keys[i])
+        for name, v in want.items():
+            np.testing.assert_allclose(np.asarray(got[name][i]), np.asarray(v), rtol=1e-12)
+    assert len({float(got["min_separation_m"][i]) for i in range(3)}) == 3  # the values differ

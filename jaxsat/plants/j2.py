@@ -32,6 +32,14 @@ from jaxsat.validation import check_positive, check_range
 __all__ = ["ChiefOrbit", "J2Plant", "J2State"]
 
 
+@jax.jit
+def _substep(chief, d, env, thrust, h, mass, mu, r_e, j2):
+    """One RK4 substep of h s and the envelope after it -> (chief (6,), d (A, 6), Envelope).
+    One traced program for every advance of a tick (the held and the new thrust)."""
+    chief, d = j2_relative_substeps(chief, d, thrust, h, 1, mass, mu=mu, r_e=r_e, j2=j2)
+    return chief, d, envelope_merge(env, envelope_of(eci_rel_to_hill(chief, d)))
+
+
 @config
 class ChiefOrbit:
     """Chief classical elements: a (m), e, inclination/RAAN/argument of perigee/true anomaly (deg).
@@ -146,14 +154,10 @@ class J2Plant(Plant):
         """Propagate nsteps RK4 substeps of h s under constant Hill thrust (A, 3) N (no timing);
         state.env takes in the Hill state after every substep."""
 
-        def one(_, c):
-            chief, d, env = c
-            chief, d = j2_relative_substeps(
-                chief, d, thrust, h, 1, self.mass, mu=self.mu, r_e=self.r_e, j2=self.j2
-            )
-            return chief, d, envelope_merge(env, envelope_of(eci_rel_to_hill(chief, d)))
-
-        chief, d, env = jax.lax.fori_loop(0, nsteps, one, (state.chief, state.d_eci, state.env))
+        consts = (thrust, h, self.mass, self.mu, self.r_e, self.j2)
+        chief, d, env = jax.lax.fori_loop(
+            0, nsteps, lambda _, c: _substep(*c, *consts), (state.chief, state.d_eci, state.env)
+        )
         return state.replace(chief=chief, d_eci=d, t=state.t + h * nsteps, env=env)
 
     def step(self, state: J2State, thrust, key=None) -> J2State:

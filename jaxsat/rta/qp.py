@@ -91,6 +91,7 @@ def _ridge_ls(G, r, sg, mask):
     return jnp.stack([y0, y1, y2])
 
 
+@jax.jit
 def piece_solve(G, h, u_nom, gamma, mask, *, box=None, box_mask=None):
     """Minimiser of one quadratic piece of F -> u (3,). Differentiable.
 
@@ -170,6 +171,13 @@ def _newton_iterations(G, h, u_nom, gamma, *, box, u0, iters, early_exit):
         return jax.lax.fori_loop(
             0, iters, lambda _, u: _newton_step(G, h, u_nom, gamma, box, u)[0], u0
         )
+    return _newton_while(G, h, u_nom, gamma, box, u0, jnp.int32(iters))
+
+
+@jax.jit
+def _newton_while(G, h, u_nom, gamma, box, u0, iters):
+    """The early-exit iterations, at most iters () int32 (data: the filter's passes with
+    different caps share one traced program)."""
 
     def cond(c):
         return (c[1] < iters) & ~c[2]
@@ -179,7 +187,12 @@ def _newton_iterations(G, h, u_nom, gamma, *, box, u0, iters, early_exit):
         u_next, done = _newton_step(G, h, u_nom, gamma, box, u)
         return u_next, k + 1, done
 
-    return jax.lax.while_loop(cond, body, (u0, jnp.int32(0), jnp.bool_(False)))[0]
+    # The counter and flag start from u0 (always 0 and False) so that under vmap the whole
+    # carry is batched from the start: the batching rule then batches the body once, not three
+    # times (a large part of tracing a filter).
+    same = u0[0] == u0[0]
+    k0 = jnp.where(same, 0, 0).astype(jnp.int32)
+    return jax.lax.while_loop(cond, body, (u0, k0, ~(same | ~same)))[0]
 
 
 def _prepare(G, h, u_nom, gamma, box):

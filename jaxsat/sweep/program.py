@@ -1,8 +1,9 @@
-"""The batched chunk program: blocks of runs vmapped, blocks mapped, split over devices.
+"""The batched chunk program: blocks of runs batched, blocks mapped, split over devices.
 
-A run is ``run_task`` on a ``ClosedLoop`` (plant, policy, filter, controller) and a waypoint
-task; the group's per-run ``(plant, rta, task)`` leaves that vary are batched inputs, the
-constant ones are passed once. Both are jit arguments (data): new values, the same program.
+A run is the waypoint task on a ``ClosedLoop`` (plant, policy, filter, controller); a block is
+one ``jaxsat.tasks.waypoints.run_runs`` batch (one while loop, the tick vmapped). The group's
+per-run ``(plant, rta, task)`` leaves that vary are batched inputs, the constant ones are
+passed once. Both are jit arguments (data): new values, the same program.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from jaxsat.experiment import METRICS
 from jaxsat.loop import ClosedLoop
-from jaxsat.tasks.waypoints import run_task
+from jaxsat.tasks.waypoints import run_runs
 
 
 def _merge(treedef, mask, const, batched):
@@ -42,18 +43,19 @@ class ChunkSpec:
 @functools.partial(jax.jit, static_argnames=("spec",))
 def _chunk_program(spec: ChunkSpec, controller, const, keys, batched):
     """Blocks of runs: keys (NB, B, 2) and the varying leaves (NB, B, ...) -> summaries
-    (NB, B). Blocks run one after another on each device (lax.map), runs within a block in a
-    vmap; const holds the leaves shared by every run (None where batched)."""
-
-    def one(key, bl, const):
-        plant, rta, task = _merge(spec.treedef, spec.mask, const, bl)
-        loop = ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller)
-        s = run_task(loop, task, key, spec.num_steps)[0]
-        return {k: s[k] for k in METRICS}
+    (NB, B). Blocks run one after another on each device (lax.map), the runs of a block
+    together (``run_runs``); const holds the leaves shared by every run (None where batched)."""
 
     def blocks(keys, batched, const):
-        block = jax.vmap(one, in_axes=(0, 0, None))
-        return jax.lax.map(lambda b: block(b[0], b[1], const), (keys, batched))
+        def make(bl):
+            plant, rta, task = _merge(spec.treedef, spec.mask, const, bl)
+            return ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller), task
+
+        def block(b):
+            s = run_runs(make, b[0], b[1], spec.num_steps)[0]
+            return {k: s[k] for k in METRICS}
+
+        return jax.lax.map(block, (keys, batched))
 
     if spec.mesh is not None:
         from jaxsat.sharding import shard_map_batch

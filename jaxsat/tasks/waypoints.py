@@ -6,10 +6,12 @@ station at its last waypoint (still an obstacle for the others) and stops accumu
 
     summary, traj = run_task(loop, task, key, num_steps, trajectory=False)   # one run
     summary, traj = run_batch(loop, task, keys, num_steps, trajectory=False)  # runs at once
+    summary, traj = run_runs(make, keys, xs, num_steps)  # runs of per-run loops and tasks
 
 ``loop`` is a ``jaxsat.loop.ClosedLoop`` with a policy; ``task`` a ``WaypointTask`` (starts,
 waypoints, timeout and acceptance radius are data; the waypoint counts are static). Pure and
-not jitted: the sweeps vmap ``run_task`` over runs; the scenario runner calls ``run_batch``.
+not jitted: the sweeps call ``run_runs`` (each run its own plant and filter values), the
+scenario runner ``run_batch``.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from flax import struct
 from jaxsat.loop import ClosedLoop, tree_where
 from jaxsat.plants.base import pairwise_min
 
-__all__ = ["WaypointTask", "task_from_arrays", "run_batch", "run_task", "pairwise_min"]
+__all__ = ["WaypointTask", "task_from_arrays", "run_batch", "run_runs", "run_task", "pairwise_min"]
 
 
 @struct.dataclass
@@ -204,25 +206,41 @@ def run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps: int, trajec
     num_steps, a finished run's tail repeating its last tick ("running" and "reached" False
     there).
     """
-    if not trajectory:
-        return jax.vmap(lambda k: run_task(loop, task, k, num_steps)[0])(keys), None
-    c = jax.vmap(lambda k: _init(loop, task, k))(keys)
-    tick = jax.vmap(lambda c: _tick(loop, task, c, True))
+    return run_runs(lambda _: (loop, task), keys, None, num_steps, trajectory)
+
+
+def run_runs(make, keys, xs, num_steps: int, trajectory: bool = False):
+    """Runs whose loop and task are built from per-run data: make(x) -> (ClosedLoop,
+    WaypointTask) for each x of xs (a pytree with a leading (R,) axis, or None), one key (R,)
+    each -> (summary of (R, ...) arrays, trajectory or None), as ``run_batch``.
+
+    One while loop over the batch with the tick vmapped inside it (not a vmap of per-run
+    while loops), so the tick is traced and batched once: the same runs, a shorter trace."""
+    in_x = None if xs is None else 0
+    c = jax.vmap(lambda k, x: _init(*make(x), k), in_axes=(0, in_x))(keys, xs)
+    tick = jax.vmap(lambda c, x: _tick(*make(x), c, trajectory), in_axes=(0, in_x))
 
     def alive(c):
         return jnp.any(c["running"], axis=-1) & (c["step"] < num_steps)
 
+    def advance(c):
+        live = alive(c)
+        nc, out = tick(c, xs)
+        return tree_where(live, nc, c), out
+
+    if not trajectory:
+        c = jax.lax.while_loop(lambda c: jnp.any(alive(c)), lambda c: advance(c)[0], c)
+        return jax.vmap(_summary)(c), None
     buf = _trajectory_buffer(c, num_steps)
 
     def body(carry):
         c, buf, s = carry
-        live = alive(c)
-        nc, out = tick(c)
+        c, out = advance(c)
         for k, x in out.items():  # at trace time: the buffer is what the tick records
             if (x.shape, x.dtype) != (buf[k].shape[:1] + buf[k].shape[2:], buf[k].dtype):
                 raise TypeError(f"trajectory field {k}: tick gives {x.shape} {x.dtype}")
         buf = jax.tree.map(lambda b, x: b.at[:, s].set(x), buf, out)
-        return tree_where(live, nc, c), buf, s + 1
+        return c, buf, s + 1
 
     c, buf, _ = jax.lax.while_loop(
         lambda carry: jnp.any(alive(carry[0])), body, (c, buf, jnp.zeros((), jnp.int32))
