@@ -184,6 +184,16 @@ def test_training_envs_per_config():
     assert env.plant.inner.inner.lab_rate == 50.0 and type(ev) is WaypointEnv
     env, _ = training_envs(get_preset("smoke", rta="robust", randomize=True), params)
     assert env.rta.params.robust_mode and env.rta.params.latency == pytest.approx(0.1)
+    # the robust filter on the synchronous CW plant: fitted to it, or to SIM's timing
+    env, ev = training_envs(get_preset("smoke", rta="robust"), params)
+    assert (env.rta.params.latency, env.rta.params.jitter) == (0.0, 0.0)
+    for e in training_envs(get_preset("smoke", rta="robust", rta_fit="sim"), params):
+        assert (e.rta.params.latency, e.rta.params.jitter) == pytest.approx((0.1, 0.1))
+        assert not e.plant.stochastic  # the plant stays the synchronous CW plant
+    with pytest.raises(ValueError, match="rta_fit = 'sim' needs rta = 'robust'"):
+        get_preset("smoke", rta="default", rta_fit="sim")
+    with pytest.raises(ValueError, match="rta_fit must be one of plant, sim"):
+        get_preset("smoke", rta="robust", rta_fit="lab")
     wrap_for_training(env, episode_length=500)  # the brax wrappers accept it
 
 
@@ -193,6 +203,8 @@ def test_training_envs_per_config():
         (["--rta", "on"], "invalid choice: 'on'"),
         (["--rta-obstacles", "9"], "rta_obstacles must be an integer in [0, 4]"),
         (["--rta-penalty", "-1"], "rta_penalty"),
+        (["--rta-fit", "lab"], "invalid choice: 'lab'"),
+        (["--rta", "pure", "--rta-fit", "sim"], "rta_fit = 'sim' needs rta = 'robust'"),
         (["--resume", "RUN", "--randomize"], "cannot change a resumed run"),
         (["--init-policy", "no_such_policy"], "not an exported policy"),
     ],

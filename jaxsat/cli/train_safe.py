@@ -1,11 +1,12 @@
 """train.py's safe and robust training options: --rta, --rta-penalty, --rta-obstacles,
---randomize, --init-policy (``jaxsat.training.envs``; docs/training.md). Plain Python: no jax."""
+--rta-fit, --randomize, --init-policy (``jaxsat.training.envs``; docs/training.md). Plain
+Python: no jax."""
 
 from __future__ import annotations
 
 import argparse
 
-from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES
+from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES, RTA_FITS
 
 __all__ = ["add_safe_args", "safe_overrides", "safe_arg_error"]
 
@@ -37,6 +38,13 @@ def add_safe_args(parser: argparse.ArgumentParser) -> None:
         help=f"other deputies on random crossing paths, 0..{MAX_RTA_OBSTACLES} (default 1)",
     )
     s.add_argument(
+        "--rta-fit",
+        choices=RTA_FITS,
+        default=None,
+        help="fit the robust filter's latency and jitter to the training plant (default; CW: "
+        "none) or to the SIM plant (0.1 s, 0.1 s), the filter it is evaluated with",
+    )
+    s.add_argument(
         "--randomize",
         action="store_true",
         default=None,
@@ -58,6 +66,7 @@ def safe_overrides(args) -> dict:
         "rta": args.rta,
         "rta_penalty": args.rta_penalty,
         "rta_obstacles": args.rta_obstacles,
+        "rta_fit": args.rta_fit,
         "randomize": args.randomize,
         "init_policy": args.init_policy,
     }
@@ -69,8 +78,8 @@ def safe_arg_error(args) -> str | None:
     given = [k for k, v in safe_overrides(args).items() if v is not None]
     if given and args.resume is not None:
         return (
-            "--rta, --rta-penalty, --rta-obstacles, --randomize and --init-policy cannot "
-            "change a resumed run"
+            "--rta, --rta-penalty, --rta-obstacles, --rta-fit, --randomize and --init-policy "
+            "cannot change a resumed run"
         )
     if args.init_policy is not None:
         from jaxsat.training.checkpoints import EXPORT_META, resolve_policy_path

@@ -11,7 +11,7 @@ import math
 
 from jaxsat.validation import check_positive, check_range
 
-__all__ = ["ACTIVATIONS", "RTA_CHOICES", "PPOConfig", "PRESETS", "get_preset"]
+__all__ = ["ACTIVATIONS", "RTA_CHOICES", "RTA_FITS", "PPOConfig", "PRESETS", "get_preset"]
 
 # Hidden-layer activations offered (keys of brax.training.networks.ACTIVATION; brax is not
 # imported here so that train.py can validate its arguments before jax starts).
@@ -20,6 +20,9 @@ ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
 # here so that train.py can validate --rta before jax starts; a test keeps the two in step).
 RTA_CHOICES = ("off", "pure", "default", "robust")
 MAX_RTA_OBSTACLES = 4  # jaxsat.envs.safe.MAX_OBSTACLES
+# Whose timing the robust filter in the training env is fitted to: the training plant's (CW:
+# synchronous) or the SIM plant's (jaxsat.plants.registry.SIM_TIMING), where it is evaluated.
+RTA_FITS = ("plant", "sim")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +58,7 @@ class PPOConfig:
     rta: str = "off"  # the RTA filter inside the training env: off, pure, default, robust
     rta_penalty: float = 0.0  # reward weight of |u_filtered - u_policy| / f_c per step
     rta_obstacles: int = 1  # other deputies on random crossing paths (with the filter on)
+    rta_fit: str = "plant"  # the robust filter's latency and jitter: the training plant's or SIM's
     randomize: bool = False  # per-episode domain randomization on the emulated lab plant
     init_policy: str = ""  # start from this exported policy ("" : random init); warmstart.py
 
@@ -100,6 +104,15 @@ class PPOConfig:
         if not (isinstance(k, int) and not isinstance(k, bool) and 0 <= k <= MAX_RTA_OBSTACLES):
             raise ValueError(
                 f"{o}.rta_obstacles must be an integer in [0, {MAX_RTA_OBSTACLES}], got {k!r}"
+            )
+        if self.rta_fit not in RTA_FITS:
+            raise ValueError(
+                f"{o}.rta_fit must be one of {', '.join(RTA_FITS)}, got {self.rta_fit!r}"
+            )
+        if self.rta_fit != "plant" and self.rta != "robust":
+            raise ValueError(
+                f"{o}.rta_fit = {self.rta_fit!r} needs rta = 'robust' (the only preset fitted "
+                f"to a plant's timing), got rta = {self.rta!r}"
             )
         if not isinstance(self.init_policy, str):
             raise ValueError(f"{o}.init_policy must be a path string, got {self.init_policy!r}")

@@ -7,9 +7,11 @@ Training plant, inside out:
    (``jaxsat.plants.registry``: timing jitter and latency, gusts, tracking gains, capture
    noise);
 2. a ``NoisyPlant`` when the config asks for training-time observation/process noise;
-3. with ``rta`` on, ``SafeWaypointEnv``: the RTA filter preset (fitted to the plant's timing by
-   ``jaxsat.experiment.rta_params``) between the policy and the plant, ``rta_obstacles`` other
-   deputies on random crossing paths and the intervention penalty ``rta_penalty``.
+3. with ``rta`` on, ``SafeWaypointEnv``: the RTA filter preset (the robust one fitted by
+   ``jaxsat.experiment.rta_params`` to the plant's timing, or with ``rta_fit = "sim"`` to the
+   SIM plant's latency and jitter, where it is evaluated) between the policy and the plant,
+   ``rta_obstacles`` other deputies on random crossing paths and the intervention penalty
+   ``rta_penalty``.
 
 The eval env (brax's evals during training) is noise-free CW; with the filter on it keeps the
 filter and the obstacles (its ``eval/episode_rta_active`` counts filtered steps per episode).
@@ -43,12 +45,16 @@ def training_plant(config, env_params):
 def _safe_env(config, env_params, plant):
     from jaxsat.envs import ObstacleParams, SafeWaypointEnv
     from jaxsat.experiment import rta_params
+    from jaxsat.plants.registry import SIM_TIMING
     from jaxsat.rta import RTAFilter
 
+    fit = {}
+    if config.rta_fit == "sim":
+        fit = {"latency": SIM_TIMING.latency, "jitter": SIM_TIMING.jitter}
     return SafeWaypointEnv(
         env_params,
         plant,
-        rta=RTAFilter(rta_params(plant, config.rta)),
+        rta=RTAFilter(rta_params(plant, config.rta, **fit)),
         penalty=config.rta_penalty,
         obstacles=ObstacleParams(count=config.rta_obstacles),
     )
