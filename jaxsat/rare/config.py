@@ -33,8 +33,6 @@ from jaxsat.rta.barriers import RTA_PRESETS as _FILTER_PRESETS  # noqa: E402
 #: "off" or a filter preset, applied as the sweep factor ``rta_preset`` (so the robust one is
 #: fitted to each run's plant: its period, latency, jitter and model-error bound)
 RTA_PRESETS = ("off", *_FILTER_PRESETS)
-#: presets named by SPEC 7 that this version does not have yet (why, for the error message)
-_NOT_YET: dict[str, str] = {}
 METHODS = ("mc", "ce", "search")
 
 
@@ -120,8 +118,7 @@ class RareConfig:
         if isinstance(rta, bool):
             rta = "default" if rta else "off"
         if rta not in RTA_PRESETS:
-            why = f" ({_NOT_YET[rta]})" if isinstance(rta, str) and rta in _NOT_YET else ""
-            raise _err(f"rta must be one of {', '.join(RTA_PRESETS)} (or false), got {rta!r}{why}")
+            raise _err(f"rta must be one of {', '.join(RTA_PRESETS)} (or false), got {rta!r}")
         method = d["method"]
         if method not in METHODS:
             raise _err(f"method must be one of {', '.join(METHODS)}, got {method!r}")
