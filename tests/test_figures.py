@@ -83,3 +83,29 @@ def test_plot_run_writes_png(tmp_path):
     res, sc = _fake(A=1, R=1)
     p = plot_run(res, sc, tmp_path / "f" / "x.png", title="one agent")
     assert p.is_file() and p.stat().st_size > 10_000
+
+
+def test_figure_queue_draws_in_order_off_the_main_thread_and_raises(monkeypatch):
+    """evaluate.py's FigureQueue: plot_run calls run on one other thread, in submission order;
+    leaving the block waits for all of them and raises the first drawing error."""
+    import threading
+
+    import jaxsat.report.figures as figures
+
+    calls = []
+
+    def fake(result, scenario, path, **kw):
+        calls.append((path, threading.current_thread() is threading.main_thread()))
+        if path == "bad":
+            raise RuntimeError("cannot draw")
+
+    monkeypatch.setattr(figures, "plot_run", fake)
+    with figures.FigureQueue() as q:
+        for p in ("a", "b", "c"):
+            q.submit(None, None, p, title="t")
+    assert calls == [("a", False), ("b", False), ("c", False)]
+    with pytest.raises(RuntimeError, match="cannot draw"):
+        with figures.FigureQueue() as q:
+            q.submit(None, None, "bad", title="t")
+            q.submit(None, None, "after", title="t")
+    assert calls[3][0] == "bad"

@@ -79,7 +79,7 @@ def cmd_run(args) -> int:
         run_scenario_drawn,
         summarize,
     )
-    from jaxsat.report.figures import plot_run
+    from jaxsat.report.figures import FigureQueue
     from jaxsat.report.tables import format_experiment_table
     from jaxsat.scenarios import experiment
 
@@ -131,45 +131,47 @@ def cmd_run(args) -> int:
             f"training baseline: {args.baseline_trials} random episodes "
             f"in {time.perf_counter() - t0:.1f} s"
         )
-    for e, p in jobs:
-        k += 1
-        sc = experiment(e, p)
-        runs = 1 if p == "cw" else args.runs  # the CW plant is deterministic
-        t0 = time.perf_counter()
-        plant = make_plant(sc)
-        rta = make_filter(sc, args.rta, plant)
-        if args.no_figures:
-            res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
-        else:
-            res, fig = run_scenario_drawn(
-                sc,
-                policy,
-                runs=runs,
-                figure_runs=args.figure_runs,
-                seed=args.seed,
-                plant=plant,
-                rta=rta,
+    with FigureQueue() as figures:  # each figure drawn while the next job computes
+        for e, p in jobs:
+            k += 1
+            sc = experiment(e, p)
+            runs = 1 if p == "cw" else args.runs  # the CW plant is deterministic
+            t0 = time.perf_counter()
+            plant = make_plant(sc)
+            rta = make_filter(sc, args.rta, plant)
+            if args.no_figures:
+                res = run_scenario(sc, policy, runs=runs, seed=args.seed, plant=plant, rta=rta)
+            else:
+                res, fig = run_scenario_drawn(
+                    sc,
+                    policy,
+                    runs=runs,
+                    figure_runs=args.figure_runs,
+                    seed=args.seed,
+                    plant=plant,
+                    rta=rta,
+                )
+            results[e][p] = summarize(res)
+            per_agent[(e, p)] = res
+            if not args.no_figures:
+                figures.submit(
+                    fig,
+                    sc,
+                    out / "figures" / f"{e}_{p}.png",
+                    title=f"{e.upper()} on the {p.upper()} plant "
+                    f"({'RTA on' if sc.rta else 'RTA off'})",
+                    rta=rta if rta is not None else make_filter(sc),
+                )
+            m = results[e][p]
+            progress(
+                f"{e} {p}: {runs} run(s) in {time.perf_counter() - t0:.1f} s: targets "
+                f"{_num(m['targets_reached'])}/{sc.total_targets}, time {_num(m['time_s'])} s"
             )
-        results[e][p] = summarize(res)
-        per_agent[(e, p)] = res
-        if not args.no_figures:
-            plot_run(
-                fig,
-                sc,
-                out / "figures" / f"{e}_{p}.png",
-                title=f"{e.upper()} on the {p.upper()} plant ({'RTA on' if sc.rta else 'RTA off'})",
-                rta=rta if rta is not None else make_filter(sc),
+            _State.set(
+                kept=f"{k}/{total} jobs done, nothing but the manifest"
+                + ("" if args.no_figures else " and figures")
+                + f" written to {out} (results are written at the end)"
             )
-        m = results[e][p]
-        progress(
-            f"{e} {p}: {runs} run(s) in {time.perf_counter() - t0:.1f} s: targets "
-            f"{_num(m['targets_reached'])}/{sc.total_targets}, time {_num(m['time_s'])} s"
-        )
-        _State.set(
-            kept=f"{k}/{total} jobs done, nothing but the manifest"
-            + ("" if args.no_figures else " and figures")
-            + f" written to {out} (results are written at the end)"
-        )
     tables = "\n\n".join(format_experiment_table(e, results[e]) for e in args.experiments)
     checks = interaction_check(per_agent)
     if checks:

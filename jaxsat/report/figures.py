@@ -12,6 +12,7 @@ crosses; legends sit outside the data.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import matplotlib
@@ -23,7 +24,7 @@ import numpy as np  # noqa: E402
 from jaxsat.constants import F_C, R_C, V_C  # noqa: E402
 from jaxsat.experiment import METRICS  # noqa: E402
 
-__all__ = ["plot_run", "figure_run", "agent_colors", "pair_colors"]
+__all__ = ["plot_run", "figure_run", "FigureQueue", "agent_colors", "pair_colors"]
 
 _AXES = ("x (radial)", "y (along-track)", "z (normal)")
 _FAINT = {"lw": 0.6, "alpha": 0.3}
@@ -106,6 +107,35 @@ def plot_run(result: dict, scenario, path: str | Path, *, title: str, dpi: int =
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+class FigureQueue:
+    """``plot_run`` on one background thread, in submission order: the caller computes the
+    next Monte Carlo batch (XLA runs without the GIL) while the last batch's figure is drawn.
+    pyplot is only used from that thread. A context manager: leaving it waits until every
+    figure is written and raises the first drawing error (after an error in the block, the
+    figures not yet started are dropped).
+
+        with FigureQueue() as figures:
+            figures.submit(result, scenario, path, title=...)   # plot_run's arguments
+    """
+
+    def __init__(self):
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jaxsat-figures")
+        self._futures = []
+
+    def submit(self, *args, **kw) -> None:
+        self._futures.append(self._pool.submit(plot_run, *args, **kw))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        self._pool.shutdown(wait=True, cancel_futures=exc_type is not None)
+        if exc_type is None:
+            for f in self._futures:
+                f.result()
+        return False
 
 
 def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=None, rta=None):
