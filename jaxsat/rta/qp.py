@@ -190,9 +190,8 @@ def _newton_while(G, h, u_nom, gamma, box, u0, iters):
     # The counter and flag start from u0 (always 0 and False) so that under vmap the whole
     # carry is batched from the start: the batching rule then batches the body once, not three
     # times (a large part of tracing a filter).
-    same = u0[0] == u0[0]
-    k0 = jnp.where(same, 0, 0).astype(jnp.int32)
-    return jax.lax.while_loop(cond, body, (u0, k0, ~(same | ~same)))[0]
+    off = (u0[0] == u0[0]) & False  # False, NaN or not
+    return jax.lax.while_loop(cond, body, (u0, off.astype(jnp.int32), off))[0]
 
 
 def _prepare(G, h, u_nom, gamma, box):

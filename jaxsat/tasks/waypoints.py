@@ -165,11 +165,15 @@ def run_task(loop: ClosedLoop, task: WaypointTask, key, num_steps: int, trajecto
         c, traj = jax.lax.scan(lambda c, _: _tick(loop, task, c, True), c, None, length=num_steps)
         return _summary(c), traj
     c = jax.lax.while_loop(
-        lambda c: jnp.any(c["running"]) & (c["step"] < num_steps),
-        lambda c: _tick(loop, task, c, False)[0],
-        c,
+        lambda c: _alive(c, num_steps), lambda c: _tick(loop, task, c, False)[0], c
     )
     return _summary(c), None
+
+
+def _alive(c, num_steps: int):
+    """Whether a run (carry of ``_init``, or a batch of them: leading axes) still ticks: an
+    agent is running and the horizon is not reached -> () (or the batch's shape) bool."""
+    return jnp.any(c["running"], axis=-1) & (c["step"] < num_steps)
 
 
 def _trajectory_buffer(c, num_steps: int) -> dict:
@@ -220,16 +224,13 @@ def run_runs(make, keys, xs, num_steps: int, trajectory: bool = False):
     c = jax.vmap(lambda k, x: _init(*make(x), k), in_axes=(0, in_x))(keys, xs)
     tick = jax.vmap(lambda c, x: _tick(*make(x), c, trajectory), in_axes=(0, in_x))
 
-    def alive(c):
-        return jnp.any(c["running"], axis=-1) & (c["step"] < num_steps)
-
     def advance(c):
-        live = alive(c)
+        live = _alive(c, num_steps)
         nc, out = tick(c, xs)
         return tree_where(live, nc, c), out
 
     if not trajectory:
-        c = jax.lax.while_loop(lambda c: jnp.any(alive(c)), lambda c: advance(c)[0], c)
+        c = jax.lax.while_loop(lambda c: jnp.any(_alive(c, num_steps)), lambda c: advance(c)[0], c)
         return jax.vmap(_summary)(c), None
     buf = _trajectory_buffer(c, num_steps)
 
@@ -243,7 +244,7 @@ def run_runs(make, keys, xs, num_steps: int, trajectory: bool = False):
         return c, buf, s + 1
 
     c, buf, _ = jax.lax.while_loop(
-        lambda carry: jnp.any(alive(carry[0])), body, (c, buf, jnp.zeros((), jnp.int32))
+        lambda carry: jnp.any(_alive(carry[0], num_steps)), body, (c, buf, jnp.zeros((), jnp.int32))
     )
     steps = c["step"]
     last = jnp.minimum(jnp.arange(num_steps)[None, :], jnp.maximum(steps, 1)[:, None] - 1)
