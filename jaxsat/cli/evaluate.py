@@ -169,7 +169,7 @@ def cmd_run(args) -> int:
             )
             _State.set(
                 kept=f"{k}/{total} jobs done, nothing but the manifest"
-                + ("" if args.no_figures else " and figures")
+                + ("" if args.no_figures else " and the figures drawn so far")
                 + f" written to {out} (results are written at the end)"
             )
     tables = "\n\n".join(format_experiment_table(e, results[e]) for e in args.experiments)
