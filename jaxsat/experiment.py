@@ -12,7 +12,6 @@ reuse the compiled program. Plants come from the one registry (``jaxsat.plants.r
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -22,6 +21,7 @@ import numpy as np
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant as make_preset
+from jaxsat.program_store import stored
 from jaxsat.scenarios import Scenario
 from jaxsat.tasks.waypoints import WaypointTask, run_batch, task_from_arrays
 
@@ -173,8 +173,9 @@ def run_keys(seed: int, runs: int) -> jax.Array:
     return jax.random.split(jax.random.PRNGKey(seed), runs)
 
 
-@functools.partial(jax.jit, static_argnames=("num_steps", "trajectory", "mesh"))
-def _run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps, trajectory, mesh=None):
+def _run_batch_program(
+    loop: ClosedLoop, task: WaypointTask, keys, num_steps, trajectory, mesh=None
+):
     def batch(keys, loop, task):
         return run_batch(loop, task, keys, num_steps, trajectory)
 
@@ -183,6 +184,12 @@ def _run_batch(loop: ClosedLoop, task: WaypointTask, keys, num_steps, trajectory
 
         batch = shard_map_batch(batch, mesh, n_batched=1, n_replicated=2)
     return batch(keys, loop, task)
+
+
+_STATIC = ("num_steps", "trajectory", "mesh")
+#: One program per (plant, filter, policy, task shape, run count): kept on disk after its
+#: first compile (``jaxsat.program_store``), so a warm process neither traces nor lowers it.
+_run_batch = stored(jax.jit(_run_batch_program, static_argnames=_STATIC), static_argnames=_STATIC)
 
 
 def run_scenario(
@@ -230,7 +237,7 @@ def run_scenario(
         keys = shard_batch(pad_batch(np.asarray(keys), padded_size(n_keys, mesh)), mesh)
     loop = ClosedLoop(plant, policy=policy, rta=rta, controller=config)
     summary, traj = _run_batch(
-        loop, scenario_task(scenario), keys, num_steps, trajectory, mesh=mesh
+        loop, scenario_task(scenario), keys, num_steps=num_steps, trajectory=trajectory, mesh=mesh
     )
     out = {k: np.asarray(v)[:n_keys] for k, v in summary.items()}
     if traj is not None:  # up to the last tick any run took

@@ -9,7 +9,6 @@ passed once. Both are jit arguments (data): new values, the same program.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -19,6 +18,7 @@ import numpy as np
 
 from jaxsat.experiment import METRICS
 from jaxsat.loop import ClosedLoop
+from jaxsat.program_store import stored
 from jaxsat.tasks.waypoints import run_runs
 
 
@@ -40,8 +40,7 @@ class ChunkSpec:
     mesh: Any = None
 
 
-@functools.partial(jax.jit, static_argnames=("spec",))
-def _chunk_program(spec: ChunkSpec, controller, const, keys, batched):
+def _chunk_program_fn(spec: ChunkSpec, controller, const, keys, batched):
     """Blocks of runs: keys (NB, B, 2) and the varying leaves (NB, B, ...) -> summaries
     (NB, B). Blocks run one after another on each device (lax.map), the runs of a block
     together (``run_runs``); const holds the leaves shared by every run (None where batched)."""
@@ -62,6 +61,13 @@ def _chunk_program(spec: ChunkSpec, controller, const, keys, batched):
 
         blocks = shard_map_batch(blocks, spec.mesh, n_batched=2, n_replicated=1)
     return blocks(keys, batched, const)
+
+
+#: Kept on disk after its first compile (``jaxsat.program_store``): a sweep in a warm process
+#: neither traces nor lowers its chunk programs. ``_chunk_program.jitted`` is the jax.jit.
+_chunk_program = stored(
+    jax.jit(_chunk_program_fn, static_argnames=("spec",)), static_argnames=("spec",)
+)
 
 
 @jax.jit

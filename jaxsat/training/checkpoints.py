@@ -37,6 +37,7 @@ from jaxsat.training.policy import (
     check_policy_arrays,
     check_policy_constants,
     controller_of,
+    policy_token,
 )
 from jaxsat.training.rundir import RUN_FILE
 from jaxsat.validation import jsonable, refuse_json_constant
@@ -272,7 +273,9 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, con
         act, _ = inference(flat, None)
         return act.astype(jnp.float32).reshape(lead + (n_act,))
 
-    return LoadedPolicy(policy, controller or ControllerConstants(), network_config, meta or {})
+    controller = controller or ControllerConstants()
+    token = policy_token(arrays, network_config, controller)
+    return LoadedPolicy(policy, controller, network_config, meta or {}, token)
 
 
 def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:

@@ -68,15 +68,34 @@ def controller_of(meta: dict) -> ControllerConstants:
 class LoadedPolicy:
     """A deterministic policy obs (..., 6) -> action (..., 3) in [-1, 1] with the controller
     constants it was trained with. Hashable (by the network function and the constants), so
-    it can be a static jit argument; network_config and meta take no part in it."""
+    it can be a static jit argument; network_config and meta take no part in it. token: a
+    digest of the weights and the network (``policy_token``) naming the function for
+    ``jaxsat.program_store``; '' for a policy built from a bare function (not stored)."""
 
     fn: Callable
     controller: ControllerConstants = ControllerConstants()
     network_config: dict = dataclasses.field(default_factory=dict, compare=False)
     meta: dict = dataclasses.field(default_factory=dict, compare=False)  # policy.json
+    token: str = dataclasses.field(default="", compare=False)
 
     def __call__(self, obs):
         return self.fn(obs)
+
+
+def policy_token(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
+    """SHA-256 of a policy's weights (name, dtype, shape, bytes), network and constants."""
+    import hashlib
+    import json
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.ascontiguousarray(arrays[k])
+        h.update(f"{k}:{a.dtype.str}:{a.shape}\0".encode() + a.tobytes())
+    h.update(json.dumps(network_config, sort_keys=True, default=repr).encode())
+    h.update(repr(controller).encode())
+    return h.hexdigest()
 
 
 def check_policy_constants(

@@ -1,0 +1,303 @@
+"""Compiled programs kept on disk beside the XLA cache, so a warm process skips tracing too.
+
+JAX's persistent compilation cache (``jaxsat.compile_cache``) saves the XLA compile, but a
+process still traces and lowers every program before it can look the executable up. For the
+big closed-loop programs that is most of a warm run. :func:`stored` wraps a jitted function:
+the first call with a given program compiles it (through the XLA cache as usual) and writes
+the executable to ``<cache folder>/programs/<key>.bin``; a later process with the same key
+loads that executable and runs it with no trace, no lowering and no XLA cache lookup. The
+loaded program is the very executable the first process compiled, so results are bitwise the
+same.
+
+The key is a SHA-256 over everything that decides the program:
+
+- the source of every module of the ``jaxsat`` package (any edit makes new keys),
+- the jax and jaxlib versions, the CPU key of ``compile_cache.cpu_key``, ``XLA_FLAGS``, the
+  devices, and the jax options that change traced code (x64, matmul precision, PRNG, ...),
+- the call: the function's module and name, every argument's pytree structure with its static
+  data written out (a policy by :attr:`LoadedPolicy.token`, a digest of its weights), and every
+  leaf's shape, dtype, weak type and sharding.
+
+A call whose static data cannot be written out (a plain Python callable as the policy, say)
+is not stored: it runs through ``jax.jit`` as before. So does every call while the persistent
+cache is off (``--no-cache``, ``JAXSAT_CACHE_DIR=``) or while ``jax.disable_jit`` is on. A
+file that cannot be read or loaded is recompiled and rewritten. The folder is capped at
+``MAX_BYTES`` (2 GiB): past it the least recently used programs are removed. ``rm -rf`` the
+cache folder clears both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import tempfile
+import types
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["code_digest", "program_folder", "stored", "structure_token"]
+
+#: jax options that change what a function traces to.
+_JAX_OPTIONS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+    "jax_numpy_rank_promotion",
+    "jax_numpy_dtype_promotion",
+    "jax_debug_nans",
+    "jax_debug_infs",
+)
+_FORMAT = 2
+
+
+class _Unkeyable(Exception):
+    """Static data with no stable written form (the call is not stored)."""
+
+
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 of the source of every module of the jaxsat package (its .py files)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"{dist}=={version(dist)}"
+    except PackageNotFoundError:
+        return f"{dist} absent"
+
+
+def _environment() -> str:
+    import jax
+
+    from jaxsat.compile_cache import cpu_key
+
+    opts = {name: str(getattr(jax.config, name, None)) for name in _JAX_OPTIONS}
+    devices = [f"{d.platform}:{d.id}:{getattr(d, 'device_kind', '')}" for d in jax.devices()]
+    return repr(
+        (
+            _FORMAT,
+            code_digest(),
+            [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")],
+            cpu_key(),
+            os.environ.get("XLA_FLAGS", ""),
+            devices,
+            sorted(opts.items()),
+        )
+    )
+
+
+#: Modules whose code the key covers: jaxsat's by ``code_digest``, the rest by their versions.
+_KEYED_MODULES = ("jaxsat", "builtins", "numpy", "jax", "jaxlib", "ml_dtypes", "flax")
+
+
+def _keyed(obj) -> str:
+    """``module.qualname`` of a class or function whose code the key covers, else _Unkeyable
+    (a user's own class or function may change without changing the key)."""
+    module, qualname = getattr(obj, "__module__", None) or "", getattr(obj, "__qualname__", "")
+    if module.split(".")[0] not in _KEYED_MODULES or "<" in qualname:
+        raise _Unkeyable(f"{module}.{qualname}")
+    return f"{module}.{qualname}"
+
+
+def _token(obj) -> str:
+    """A stable written form of static pytree data; raises _Unkeyable where there is none."""
+    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes)):
+        return f"{type(obj).__name__}:{obj!r}"
+    if isinstance(obj, enum.Enum):
+        return f"enum:{_keyed(type(obj))}.{obj.name}"
+    if isinstance(obj, (tuple, list)):
+        return f"{type(obj).__name__}(" + ",".join(_token(o) for o in obj) + ")"
+    if isinstance(obj, dict):
+        return "dict(" + ",".join(f"{_token(k)}:{_token(v)}" for k, v in obj.items()) + ")"
+    if isinstance(obj, (frozenset, set)):
+        return f"{type(obj).__name__}(" + ",".join(sorted(_token(o) for o in obj)) + ")"
+    if isinstance(obj, type):
+        return f"type:{_keyed(obj)}"
+    if isinstance(obj, np.dtype):
+        return f"dtype:{obj.str}"
+    if isinstance(obj, (np.ndarray, np.generic)):
+        a = np.ascontiguousarray(obj)
+        return f"array:{a.dtype.str}{a.shape}:{hashlib.sha256(a.tobytes()).hexdigest()}"
+    import jax
+
+    if isinstance(obj, jax.tree_util.PyTreeDef):
+        return f"treedef:{structure_token(obj)}"
+    if isinstance(obj, jax.sharding.Mesh):
+        ids = [d.id for d in obj.devices.flat]
+        return f"mesh:{obj.axis_names}:{obj.devices.shape}:{ids}"
+    token = getattr(obj, "token", None)  # LoadedPolicy: a digest of its weights
+    if isinstance(token, str) and token:
+        return f"{_keyed(type(obj))}:token:{token}"
+    if isinstance(obj, functools.partial):
+        return f"partial({_token(obj.func)},{_token(obj.args)},{_token(obj.keywords)})"
+    if isinstance(obj, types.FunctionType) and obj.__closure__ is None:
+        return f"function:{_keyed(obj)}"  # a module-level function of a keyed module
+    if dataclasses.is_dataclass(obj) and getattr(type(obj), "__hash__", None) is not None:
+        fields = [(f.name, getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.compare]
+        return _keyed(type(obj)) + _token(dict(fields))
+    raise _Unkeyable(f"{type(obj).__module__}.{type(obj).__qualname__}")
+
+
+def structure_token(treedef) -> str:
+    """A pytree structure written out with its static node data (see :func:`_token`)."""
+    kids = treedef.children()
+    if not kids and treedef.num_leaves == 1 and treedef.num_nodes == 1:
+        return "*"
+    data = treedef.node_data()
+    node = "leaf" if data is None else f"{_token(data[0])}[{_token(data[1])}]"
+    return node + "(" + ",".join(structure_token(k) for k in kids) + ")"
+
+
+def _leaf_token(x) -> str:
+    import jax
+
+    if isinstance(x, jax.Array):
+        sh = x.sharding if getattr(x, "committed", False) else None
+        return f"{x.dtype.str}{x.shape}w{int(x.weak_type)}:{sh}"
+    a = np.asarray(x) if not isinstance(x, (bool, int, float, complex)) else None
+    if a is None:
+        return f"py:{type(x).__name__}"  # python scalars trace as weak-typed
+    return f"np:{a.dtype.str}{a.shape}"
+
+
+def program_folder() -> Path | None:
+    """``<XLA cache folder>/programs``, or None while the persistent cache is off."""
+    import jax
+
+    if not jax.config.jax_enable_compilation_cache:
+        return None
+    folder = jax.config.jax_compilation_cache_dir
+    return None if not folder else Path(folder) / "programs"
+
+
+#: The store's size cap: past it, the least recently used programs are removed.
+MAX_BYTES = 2 * 1024**3
+
+
+def _prune(folder: Path, max_bytes: int = MAX_BYTES) -> None:
+    """Remove the least recently used programs (by mtime; a load touches its file) until the
+    folder holds at most ``max_bytes``. Each edit of jaxsat's source makes new keys, so old
+    programs would otherwise pile up."""
+    files = []
+    for p in folder.glob("*.bin"):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        files.append((st.st_mtime, st.st_size, p))
+    total = sum(size for _, size, _ in files)
+    for _, size, p in sorted(files):
+        if total <= max_bytes:
+            break
+        p.unlink(missing_ok=True)
+        total -= size
+
+
+def _write(path: Path, blob: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _compile_uncached(lowered):
+    """``lowered.compile()`` past the persistent XLA cache. An XLA:CPU executable loaded from
+    that cache serializes without its functions (it then fails with "Function ... not found"),
+    so a program for the store is always compiled afresh; the store is its cache."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache as cc
+
+    was = jax.config.jax_enable_compilation_cache
+    jax.config.update("jax_enable_compilation_cache", False)
+    cc.reset_cache()
+    try:
+        return lowered.compile()
+    finally:
+        jax.config.update("jax_enable_compilation_cache", was)
+        cc.reset_cache()
+
+
+def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
+    """Wrap ``jitted`` (a ``jax.jit`` function) so its executables are kept on disk.
+
+    ``static_argnames`` are those of ``jitted`` (passed by position or keyword). Calls the
+    store cannot key, and every call while the persistent cache is off, go to ``jitted``.
+    """
+    import jax
+    from jax.experimental import serialize_executable as se
+
+    name = f"{jitted.__module__}.{getattr(jitted, '__qualname__', jitted.__name__)}"
+    signature = inspect.signature(jitted)
+    loaded: dict = {}  # (key, pytree) -> Compiled, this process
+
+    @functools.wraps(jitted)
+    def call(*args, **kwargs):
+        folder = program_folder()
+        if folder is None or jax.config.jax_disable_jit:
+            return jitted(*args, **kwargs)
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        static = {k: v for k, v in bound.arguments.items() if k in static_argnames}
+        dynamic = {k: v for k, v in bound.arguments.items() if k not in static_argnames}
+        leaves, treedef = jax.tree.flatten(dynamic)
+        try:
+            text = repr(
+                (
+                    _environment(),
+                    name,
+                    structure_token(treedef),
+                    [_leaf_token(x) for x in leaves],
+                    sorted((k, _token(v)) for k, v in static.items()),
+                )
+            )
+        except _Unkeyable:
+            return jitted(*args, **kwargs)
+        key = hashlib.sha256(text.encode()).hexdigest()
+        # A Compiled is bound to its call's pytree, static data included: a second, equal
+        # policy object (loaded again) gets its own, from the same file.
+        compiled = loaded.get((key, treedef))
+        if compiled is None:
+            path = folder / f"{key}.bin"
+            try:
+                payload, out_tree, device_ids = pickle.loads(path.read_bytes())
+                os.utime(path)  # recently used: kept by _prune
+                by_id = {d.id: d for d in jax.devices()}
+                compiled = se.deserialize_and_load(
+                    payload,
+                    jax.tree.structure(((), dynamic)),
+                    out_tree,
+                    execution_devices=[by_id[i] for i in device_ids],
+                )
+            except Exception:  # absent, or unreadable: compile and (re)write
+                compiled = _compile_uncached(jitted.lower(**dynamic, **static))
+                try:
+                    payload, _, out_tree = se.serialize(compiled)
+                    devices = compiled._executable._unloaded_executable.device_list
+                    _write(path, pickle.dumps((payload, out_tree, [d.id for d in devices])))
+                    _prune(folder)
+                except (NotImplementedError, ValueError, OSError, pickle.PicklingError):
+                    pass  # runs, but is not kept
+            loaded[(key, treedef)] = compiled
+        return compiled(**dynamic)
+
+    call.jitted = jitted
+    return call
