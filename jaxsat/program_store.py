@@ -12,8 +12,8 @@ same.
 The key is a SHA-256 over everything that decides the program:
 
 - the source of every module of the ``jaxsat`` package (any edit makes new keys),
-- the jax and jaxlib versions, the CPU key of ``compile_cache.cpu_key``, ``XLA_FLAGS``, the
-  devices, and the jax options that change traced code (x64, matmul precision, PRNG, ...),
+- the jax, jaxlib, brax, flax and numpy versions, the CPU key of ``compile_cache.cpu_key``,
+  ``XLA_FLAGS``, the devices, and every jax option but those naming caches and logging,
 - the call: the function's module and name, every argument's pytree structure with its static
   data written out (a policy by :attr:`LoadedPolicy.token`, a digest of its weights), and every
   leaf's shape, dtype, weak type and sharding.
@@ -43,18 +43,18 @@ import numpy as np
 
 __all__ = ["code_digest", "program_folder", "stored", "structure_token"]
 
-#: jax options that change what a function traces to.
-_JAX_OPTIONS = (
-    "jax_enable_x64",
-    "jax_default_matmul_precision",
-    "jax_default_prng_impl",
-    "jax_threefry_partitionable",
-    "jax_numpy_rank_promotion",
-    "jax_numpy_dtype_promotion",
-    "jax_debug_nans",
-    "jax_debug_infs",
+#: jax options left out of the key: where programs are cached and what is logged, none of which
+#: changes a program (every other option is in the key: a change only costs a compile).
+_UNKEYED_OPTIONS = (
+    "compilation_cache",
+    "persistent_cache",
+    "log",
+    "traceback",
+    "explain_cache_misses",
+    "dump",
+    "timeout",
 )
-_FORMAT = 2
+_FORMAT = 3
 
 
 class _Unkeyable(Exception):
@@ -85,7 +85,11 @@ def _environment() -> str:
 
     from jaxsat.compile_cache import cpu_key
 
-    opts = {name: str(getattr(jax.config, name, None)) for name in _JAX_OPTIONS}
+    opts = {
+        name: repr(value)
+        for name, value in jax.config.values.items()
+        if not any(part in name for part in _UNKEYED_OPTIONS)
+    }
     devices = [f"{d.platform}:{d.id}:{getattr(d, 'device_kind', '')}" for d in jax.devices()]
     return repr(
         (
@@ -236,6 +240,44 @@ def _compile_uncached(lowered):
         cc.reset_cache()
 
 
+def _load(path: Path, dynamic: dict):
+    """The Compiled kept at `path` for a call with these dynamic arguments, or None (absent,
+    unreadable, or for other devices)."""
+    import jax
+    from jax.experimental import serialize_executable as se
+
+    try:
+        payload, out_tree, device_ids = pickle.loads(path.read_bytes())
+        by_id = {d.id: d for d in jax.devices()}
+        compiled = se.deserialize_and_load(
+            payload,
+            jax.tree.structure(((), dynamic)),
+            out_tree,
+            execution_devices=[by_id[i] for i in device_ids],
+        )
+    except Exception:
+        return None
+    try:
+        os.utime(path)  # recently used: kept by _prune
+    except OSError:
+        pass
+    return compiled
+
+
+def _keep(path: Path, compiled) -> None:
+    """Write `compiled` to `path` (then prune the folder); a program that cannot be serialized
+    or a folder that cannot be written only goes unkept."""
+    from jax.experimental import serialize_executable as se
+
+    try:
+        payload, _, out_tree = se.serialize(compiled)
+        devices = compiled._executable._unloaded_executable.device_list
+        _write(path, pickle.dumps((payload, out_tree, [d.id for d in devices])))
+        _prune(path.parent)
+    except (NotImplementedError, ValueError, AttributeError, OSError, pickle.PicklingError):
+        pass
+
+
 def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
     """Wrap ``jitted`` (a ``jax.jit`` function) so its executables are kept on disk.
 
@@ -243,7 +285,6 @@ def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
     store cannot key, and every call while the persistent cache is off, go to ``jitted``.
     """
     import jax
-    from jax.experimental import serialize_executable as se
 
     name = f"{jitted.__module__}.{getattr(jitted, '__qualname__', jitted.__name__)}"
     signature = inspect.signature(jitted)
@@ -275,28 +316,20 @@ def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
         # A Compiled is bound to its call's pytree, static data included: a second, equal
         # policy object (loaded again) gets its own, from the same file.
         compiled = loaded.get((key, treedef))
-        if compiled is None:
-            path = folder / f"{key}.bin"
+        if compiled is not None:
+            return compiled(**dynamic)
+        path = folder / f"{key}.bin"
+        compiled = _load(path, dynamic)
+        if compiled is not None:
             try:
-                payload, out_tree, device_ids = pickle.loads(path.read_bytes())
-                os.utime(path)  # recently used: kept by _prune
-                by_id = {d.id: d for d in jax.devices()}
-                compiled = se.deserialize_and_load(
-                    payload,
-                    jax.tree.structure(((), dynamic)),
-                    out_tree,
-                    execution_devices=[by_id[i] for i in device_ids],
-                )
-            except Exception:  # absent, or unreadable: compile and (re)write
-                compiled = _compile_uncached(jitted.lower(**dynamic, **static))
-                try:
-                    payload, _, out_tree = se.serialize(compiled)
-                    devices = compiled._executable._unloaded_executable.device_list
-                    _write(path, pickle.dumps((payload, out_tree, [d.id for d in devices])))
-                    _prune(folder)
-                except (NotImplementedError, ValueError, OSError, pickle.PicklingError):
-                    pass  # runs, but is not kept
-            loaded[(key, treedef)] = compiled
+                out = compiled(**dynamic)
+                loaded[(key, treedef)] = compiled
+                return out
+            except jax.errors.JaxRuntimeError:  # a file that loads but cannot run: replace it
+                path.unlink(missing_ok=True)
+        compiled = _compile_uncached(jitted.lower(**dynamic, **static))
+        _keep(path, compiled)
+        loaded[(key, treedef)] = compiled
         return compiled(**dynamic)
 
     call.jitted = jitted

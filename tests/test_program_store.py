@@ -220,3 +220,19 @@ def test_prune_removes_the_least_recently_used(tmp_path):
     assert sorted(p.stem for p in tmp_path.glob("*.bin")) == ["mid", "new"]
     program_store._prune(tmp_path, max_bytes=250)  # under the cap: nothing more
     assert len(list(tmp_path.glob("*.bin"))) == 2
+
+
+def test_a_program_that_loads_but_cannot_run_is_replaced(store, monkeypatch):
+    f = stored(_f, static_argnames=("n",))
+    x = jnp.array([1.0, 2.0, 3.0])
+    f(x, 2.0, n=2)
+    (path,) = store.glob("*.bin")
+    path.write_bytes(b"stale")
+
+    def broken(**kw):
+        raise jax.errors.JaxRuntimeError("NOT_FOUND: Function fusion not found")
+
+    monkeypatch.setattr(program_store, "_load", lambda path, dynamic: broken)
+    g = stored(_f, static_argnames=("n",))
+    np.testing.assert_array_equal(g(x, 2.0, n=2)["y"], _f(x, 2.0, n=2)["y"])
+    assert path.read_bytes() != b"stale"  # compiled afresh and written again
