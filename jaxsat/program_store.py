@@ -80,10 +80,17 @@ def _version(dist: str) -> str:
         return f"{dist} absent"
 
 
+@functools.cache
+def _installation() -> tuple:
+    """What cannot change within a process: jaxsat's source, the versions, the CPU."""
+    from jaxsat.compile_cache import cpu_key
+
+    versions = [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")]
+    return (_FORMAT, code_digest(), versions, cpu_key())
+
+
 def _environment() -> str:
     import jax
-
-    from jaxsat.compile_cache import cpu_key
 
     opts = {
         name: repr(value)
@@ -93,10 +100,7 @@ def _environment() -> str:
     devices = [f"{d.platform}:{d.id}:{getattr(d, 'device_kind', '')}" for d in jax.devices()]
     return repr(
         (
-            _FORMAT,
-            code_digest(),
-            [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")],
-            cpu_key(),
+            _installation(),
             os.environ.get("XLA_FLAGS", ""),
             devices,
             sorted(opts.items()),
