@@ -271,8 +271,9 @@ def test_shipped_safe_and_robust_policies_record_their_recipes():
     import jaxsat
 
     rta = jaxsat.load_policy("ll_ppo_rta").meta
-    assert rta["ppo"]["rta"] == "robust" and rta["ppo"]["rta_penalty"] == 0.02
-    assert rta["ppo"]["rta_fit"] == "sim" and rta["env"]["step_cost"] == 0.0125
+    assert rta["ppo"]["rta"] == "robust" and rta["ppo"]["rta_penalty"] == 0.015
+    assert rta["ppo"]["rta_fit"] == "sim" and rta["env"]["step_cost"] == 0.01
+    assert rta["steps"] >= 6_000_000
     assert rta["final_fresh_episodes"]["success_rate"] == 1.0
     rob = jaxsat.load_policy("ll_ppo_robust").meta
     assert rob["ppo"]["randomize"] and rob["ppo"]["init_policy"] == "ll_ppo"
