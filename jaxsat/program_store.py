@@ -36,6 +36,7 @@ import inspect
 import os
 import pickle
 import tempfile
+import threading
 import types
 from pathlib import Path
 
@@ -61,19 +62,49 @@ class _Unkeyable(Exception):
     """Static data with no stable written form (the call is not stored)."""
 
 
+_ROOT = Path(__file__).resolve().parent
+
+
+def _source_stats() -> tuple:
+    """(path, mtime_ns, size) of every .py file of the jaxsat package."""
+    out = []
+    for p in sorted(_ROOT.rglob("*.py")):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        out.append((str(p.relative_to(_ROOT)), st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
+#: The package's files when this module was imported (with jaxsat's other modules): a file
+#: changed since then may not be the code this process runs, so no program is kept or loaded.
+_SOURCE_AT_IMPORT = _source_stats()
+
+
 @functools.cache
 def code_digest() -> str:
     """SHA-256 of the source of every module of the jaxsat package (its .py files)."""
-    root = Path(__file__).resolve().parent
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
+    for p in sorted(_ROOT.rglob("*.py")):
+        h.update(str(p.relative_to(_ROOT)).encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
 
 
+def _source_unchanged() -> bool:
+    """Whether jaxsat's files are as they were at import (so ``code_digest`` is this code's)."""
+    return _source_stats() == _SOURCE_AT_IMPORT
+
+
 def _version(dist: str) -> str:
+    """The version of the module this process runs (its ``__version__`` when imported), else
+    the installed distribution's."""
+    import sys
     from importlib.metadata import PackageNotFoundError, version
 
+    mod = sys.modules.get(dist)
+    if mod is not None and isinstance(getattr(mod, "__version__", None), str):
+        return f"{dist}=={mod.__version__}"
     try:
         return f"{dist}=={version(dist)}"
     except PackageNotFoundError:
@@ -85,7 +116,7 @@ def _installation() -> tuple:
     """What cannot change within a process: jaxsat's source, the versions, the CPU."""
     from jaxsat.compile_cache import cpu_key
 
-    versions = [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")]
+    versions = [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy", "ml_dtypes")]
     return (_FORMAT, code_digest(), versions, cpu_key())
 
 
@@ -123,33 +154,35 @@ def _keyed(obj) -> str:
 
 def _token(obj) -> str:
     """A stable written form of static pytree data; raises _Unkeyable where there is none."""
-    if obj is None or isinstance(obj, (bool, int, float, complex, str, bytes)):
+    if obj is None or type(obj) in (bool, int, float, complex, str, bytes):
         return f"{type(obj).__name__}:{obj!r}"
     if isinstance(obj, enum.Enum):
         return f"enum:{_keyed(type(obj))}.{obj.name}"
-    if isinstance(obj, (tuple, list)):
+    if type(obj) in (tuple, list):
         return f"{type(obj).__name__}(" + ",".join(_token(o) for o in obj) + ")"
-    if isinstance(obj, dict):
+    if type(obj) is dict:
         return "dict(" + ",".join(f"{_token(k)}:{_token(v)}" for k, v in obj.items()) + ")"
-    if isinstance(obj, (frozenset, set)):
+    if type(obj) in (frozenset, set):
         return f"{type(obj).__name__}(" + ",".join(sorted(_token(o) for o in obj)) + ")"
     if isinstance(obj, type):
         return f"type:{_keyed(obj)}"
     if isinstance(obj, np.dtype):
-        return f"dtype:{obj.str}"
+        return f"dtype:{obj}"
     if isinstance(obj, (np.ndarray, np.generic)):
-        a = np.ascontiguousarray(obj)
-        return f"array:{a.dtype.str}{a.shape}:{hashlib.sha256(a.tobytes()).hexdigest()}"
+        a = np.asarray(obj)
+        data = hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
+        return f"array:{a.dtype}{a.shape}:{data}"
     import jax
 
     if isinstance(obj, jax.tree_util.PyTreeDef):
         return f"treedef:{structure_token(obj)}"
     if isinstance(obj, jax.sharding.Mesh):
         ids = [d.id for d in obj.devices.flat]
-        return f"mesh:{obj.axis_names}:{obj.devices.shape}:{ids}"
-    token = getattr(obj, "token", None)  # LoadedPolicy: a digest of its weights
-    if isinstance(token, str) and token:
-        return f"{_keyed(type(obj))}:token:{token}"
+        return f"mesh:{obj.axis_names}:{obj.devices.shape}:{ids}:{obj.axis_types}"
+    from jaxsat.training.policy import LoadedPolicy
+
+    if type(obj) is LoadedPolicy and obj.token:  # a digest of its weights (set by the loader)
+        return f"LoadedPolicy:token:{obj.token}"
     if isinstance(obj, functools.partial):
         return f"partial({_token(obj.func)},{_token(obj.args)},{_token(obj.keywords)})"
     if isinstance(obj, types.FunctionType) and obj.__closure__ is None:
@@ -175,11 +208,19 @@ def _leaf_token(x) -> str:
 
     if isinstance(x, jax.Array):
         sh = x.sharding if getattr(x, "committed", False) else None
-        return f"{x.dtype.str}{x.shape}w{int(x.weak_type)}:{sh}"
-    a = np.asarray(x) if not isinstance(x, (bool, int, float, complex)) else None
-    if a is None:
+        if sh is not None:  # which devices, in which order (a sharding's repr has no ids)
+            mesh = getattr(sh, "mesh", None)
+            ids = (
+                [d.id for d in mesh.devices.flat]
+                if mesh is not None
+                else sorted(d.id for d in sh.device_set)
+            )
+            sh = f"{sh!r}{ids}"
+        return f"{x.dtype}{x.shape}w{int(getattr(x, 'weak_type', False))}:{sh}"
+    if type(x) in (bool, int, float, complex):
         return f"py:{type(x).__name__}"  # python scalars trace as weak-typed
-    return f"np:{a.dtype.str}{a.shape}"
+    a = np.asarray(x)
+    return f"np:{a.dtype}{a.shape}"
 
 
 def program_folder() -> Path | None:
@@ -227,6 +268,9 @@ def _write(path: Path, blob: bytes) -> None:
         raise
 
 
+_COMPILE_LOCK = threading.Lock()
+
+
 def _compile_uncached(lowered):
     """``lowered.compile()`` past the persistent XLA cache. An XLA:CPU executable loaded from
     that cache serializes without its functions (it then fails with "Function ... not found"),
@@ -234,14 +278,15 @@ def _compile_uncached(lowered):
     import jax
     from jax.experimental.compilation_cache import compilation_cache as cc
 
-    was = jax.config.jax_enable_compilation_cache
-    jax.config.update("jax_enable_compilation_cache", False)
-    cc.reset_cache()
-    try:
-        return lowered.compile()
-    finally:
-        jax.config.update("jax_enable_compilation_cache", was)
+    with _COMPILE_LOCK:  # the option is process-wide: one toggle at a time
+        was = jax.config.jax_enable_compilation_cache
+        jax.config.update("jax_enable_compilation_cache", False)
         cc.reset_cache()
+        try:
+            return lowered.compile()
+        finally:
+            jax.config.update("jax_enable_compilation_cache", was)
+            cc.reset_cache()
 
 
 def _load(path: Path, dynamic: dict):
@@ -278,7 +323,7 @@ def _keep(path: Path, compiled) -> None:
         devices = compiled._executable._unloaded_executable.device_list
         _write(path, pickle.dumps((payload, out_tree, [d.id for d in devices])))
         _prune(path.parent)
-    except (NotImplementedError, ValueError, AttributeError, OSError, pickle.PicklingError):
+    except Exception:  # noqa: BLE001 - whatever fails here, the program still runs
         pass
 
 
@@ -297,13 +342,20 @@ def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
     @functools.wraps(jitted)
     def call(*args, **kwargs):
         folder = program_folder()
-        if folder is None or jax.config.jax_disable_jit:
+        if (
+            folder is None
+            or jax.config.jax_disable_jit
+            or jax.process_count() > 1
+            or not _source_unchanged()  # jaxsat edited since import: the digest is not ours
+        ):
             return jitted(*args, **kwargs)
         bound = signature.bind(*args, **kwargs)
         bound.apply_defaults()
         static = {k: v for k, v in bound.arguments.items() if k in static_argnames}
         dynamic = {k: v for k, v in bound.arguments.items() if k not in static_argnames}
         leaves, treedef = jax.tree.flatten(dynamic)
+        if any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return jitted(*args, **kwargs)  # called inside a transformation: jit nests
         try:
             text = repr(
                 (
@@ -329,8 +381,10 @@ def stored(jitted, *, static_argnames: tuple[str, ...] = ()):
                 out = compiled(**dynamic)
                 loaded[(key, treedef)] = compiled
                 return out
-            except jax.errors.JaxRuntimeError:  # a file that loads but cannot run: replace it
-                path.unlink(missing_ok=True)
+            except (TypeError, ValueError, jax.errors.JaxRuntimeError) as e:
+                if isinstance(e, jax.errors.JaxRuntimeError) and "not found" not in str(e):
+                    raise  # the computation's own error (out of memory, ...): the file is fine
+                path.unlink(missing_ok=True)  # loads, but is not this call's program: replace
         compiled = _compile_uncached(jitted.lower(**dynamic, **static))
         _keep(path, compiled)
         loaded[(key, treedef)] = compiled

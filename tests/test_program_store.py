@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import os
@@ -189,11 +190,14 @@ def test_policy_token_names_the_weights():
     def tok(policy):
         return structure_token(jax.tree.structure(ClosedLoop(plant, policy=policy)))
 
-    other = LoadedPolicy(p.fn, p.controller, p.network_config, p.meta, "0" * 64)
+    other = LoadedPolicy(p.fn, p.controller, p.network_config, p.meta).with_token("0" * 64)
     assert tok(p) != tok(other)
-    assert tok(p) == tok(LoadedPolicy(lambda o: o, p.controller, {}, {}, p.token))
     with pytest.raises(program_store._Unkeyable):
         tok(LoadedPolicy(lambda o: o))  # no token: a bare function cannot be named
+    with pytest.raises(program_store._Unkeyable):  # a copy with another function loses it
+        tok(dataclasses.replace(p, fn=lambda o: o))
+    with pytest.raises(TypeError):
+        LoadedPolicy(p.fn, token=p.token)  # only the loader names a function
 
 
 def test_an_equal_policy_loaded_again_reuses_the_program(store):
@@ -236,3 +240,53 @@ def test_a_program_that_loads_but_cannot_run_is_replaced(store, monkeypatch):
     g = stored(_f, static_argnames=("n",))
     np.testing.assert_array_equal(g(x, 2.0, n=2)["y"], _f(x, 2.0, n=2)["y"])
     assert path.read_bytes() != b"stale"  # compiled afresh and written again
+
+
+def test_a_runtime_error_of_a_loaded_program_is_raised_and_the_file_kept(store, monkeypatch):
+    f = stored(_f, static_argnames=("n",))
+    x = jnp.array([1.0, 2.0, 3.0])
+    f(x, 2.0, n=2)
+    (path,) = store.glob("*.bin")
+    kept = path.read_bytes()
+
+    def oom(**kw):
+        raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: out of memory")
+
+    monkeypatch.setattr(program_store, "_load", lambda path, dynamic: oom)
+    with pytest.raises(jax.errors.JaxRuntimeError, match="RESOURCE_EXHAUSTED"):
+        stored(_f, static_argnames=("n",))(x, 2.0, n=2)
+    assert path.read_bytes() == kept
+
+
+def test_calls_the_store_must_not_key_go_to_jit(store, monkeypatch):
+    """Inside a transformation (tracers), or with jaxsat's source edited since import (the
+    digest would not describe the running code): plain jax.jit, nothing kept."""
+    f = stored(_f, static_argnames=("n",))
+    x = jnp.array([1.0, 2.0, 3.0])
+    want = _f(x, 2.0, n=2)["y"]
+    np.testing.assert_array_equal(jax.jit(lambda v: f(v, 2.0, n=2)["y"])(x), want)
+    np.testing.assert_array_equal(jax.vmap(lambda v: f(v, 2.0, n=2)["y"])(x[None]), want[None])
+    assert not store.exists() or not list(store.glob("*.bin"))
+    monkeypatch.setattr(program_store, "_source_unchanged", lambda: False)
+    np.testing.assert_array_equal(f(x, 2.0, n=2)["y"], want)
+    assert not store.exists() or not list(store.glob("*.bin"))
+
+
+def test_tokens_tell_apart_what_makes_another_program():
+    lt = program_store._leaf_token
+    assert lt(jnp.zeros(2, jnp.float8_e4m3fn)) != lt(jnp.zeros(2, jnp.int4))
+    assert lt(jnp.zeros(2, jnp.float8_e4m3fn)) != lt(jnp.zeros(2, jnp.uint4))
+    assert "key" in lt(jax.random.split(jax.random.key(0), 3))  # typed keys have a name
+    assert lt(jnp.float32(1.0)) != lt(jnp.float64(1.0))
+    assert lt(np.zeros(3)) != lt(np.zeros(4))
+    from jax.sharding import AxisType, Mesh
+
+    devs = np.array(jax.devices()[:1])
+    auto = Mesh(devs, ("b",), axis_types=(AxisType.Auto,))
+    explicit = Mesh(devs, ("b",), axis_types=(AxisType.Explicit,))
+    assert program_store._token(auto) != program_store._token(explicit)
+    import collections
+
+    Pair = collections.namedtuple("Pair", "a b")  # a user's class: not by its name alone
+    with pytest.raises(program_store._Unkeyable):
+        program_store._token(Pair(1, 2))

@@ -275,7 +275,7 @@ def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, con
 
     controller = controller or ControllerConstants()
     token = policy_token(arrays, network_config, controller)
-    return LoadedPolicy(policy, controller, network_config, meta or {}, token)
+    return LoadedPolicy(policy, controller, network_config, meta or {}).with_token(token)
 
 
 def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:
