@@ -3,27 +3,31 @@
 JAX's persistent compilation cache (``jaxsat.compile_cache``) saves the XLA compile, but a
 process still traces and lowers every program before it can look the executable up. For the
 big closed-loop programs that is most of a warm run. :func:`stored` wraps a jitted function:
-the first call with a given program compiles it (through the XLA cache as usual) and writes
-the executable to ``<cache folder>/programs/<key>.bin``; a later process with the same key
-loads that executable and runs it with no trace, no lowering and no XLA cache lookup. The
-loaded program is the very executable the first process compiled, so results are bitwise the
-same.
+the first call with a given program compiles it (past the XLA cache, see
+``_compile_uncached``) and writes the executable to ``<cache folder>/programs/<key>.bin``; a
+later process with the same key loads that executable and runs it with no trace, no lowering
+and no XLA cache lookup. The loaded program is the very executable the first process
+compiled, so results are bitwise the same.
 
 The key is a SHA-256 over everything that decides the program:
 
 - the source of every module of the ``jaxsat`` package (any edit makes new keys),
-- the jax, jaxlib, brax, flax and numpy versions, the CPU key of ``compile_cache.cpu_key``,
-  ``XLA_FLAGS``, the devices, and every jax option but those naming caches and logging,
+- the jax, jaxlib, brax, flax, numpy and ml_dtypes versions, the CPU key of
+  ``compile_cache.cpu_key``, ``XLA_FLAGS``, the devices, and every jax option but those
+  naming caches and logging,
 - the call: the function's module and name, every argument's pytree structure with its static
   data written out (a policy by :attr:`LoadedPolicy.token`, a digest of its weights), and every
-  leaf's shape, dtype, weak type and sharding.
+  leaf's shape, dtype, weak type and sharding (with its device ids).
 
-A call whose static data cannot be written out (a plain Python callable as the policy, say)
-is not stored: it runs through ``jax.jit`` as before. So does every call while the persistent
-cache is off (``--no-cache``, ``JAXSAT_CACHE_DIR=``) or while ``jax.disable_jit`` is on. A
-file that cannot be read or loaded is recompiled and rewritten. The folder is capped at
-``MAX_BYTES`` (2 GiB): past it the least recently used programs are removed. ``rm -rf`` the
-cache folder clears both.
+A call whose static data cannot be written out (a plain Python callable as the policy, a
+user's own class) is not stored: it runs through ``jax.jit`` as before. So does every call
+while the persistent cache is off (``--no-cache``, ``JAXSAT_CACHE_DIR=``) or
+``jax.disable_jit`` is on, inside a transformation (tracer arguments), in a multi-process
+run, and once any jaxsat source file differs from its state at import (the digest would not
+be the running code's). A file that cannot be loaded, or loads but is not the call's
+program, is compiled again and rewritten; a runtime error of the computation itself is
+raised. The folder is capped at ``MAX_BYTES`` (2 GiB): past it the least recently used
+programs are removed. ``rm -rf`` the cache folder clears both.
 """
 
 from __future__ import annotations
