@@ -34,6 +34,7 @@ __all__ = [
     "cpu_description",
     "cpu_key",
     "default_cache_dir",
+    "package_version",
     "resolve_cache_dir",
 ]
 
@@ -67,14 +68,24 @@ def cpu_description() -> dict[str, str]:
     }
 
 
+def package_version(dist: str) -> str | None:
+    """The version of `dist` this process runs: its module's ``__version__`` once imported,
+    else the installed distribution's; None when it is not installed."""
+    import sys
+    from importlib.metadata import PackageNotFoundError, version
+
+    running = getattr(sys.modules.get(dist), "__version__", None)
+    if isinstance(running, str):
+        return running
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
+
+
 def cpu_key() -> str:
     """Short stable folder name for this CPU and jaxlib build, e.g. ``x86_64-3f2a9c1b7d04``."""
-    try:
-        from importlib.metadata import version
-
-        jaxlib = version("jaxlib")
-    except Exception:  # pragma: no cover - jaxlib always installed with jaxsat
-        jaxlib = "unknown"
+    jaxlib = package_version("jaxlib") or "unknown"  # always installed with jaxsat
     d = cpu_description()
     h = hashlib.sha256("\n".join((d["machine"], d["model"], d["flags"], jaxlib)).encode())
     return f"{d['machine'] or 'cpu'}-{h.hexdigest()[:12]}"

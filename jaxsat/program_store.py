@@ -100,27 +100,13 @@ def _source_unchanged() -> bool:
     return _source_stats() == _SOURCE_AT_IMPORT
 
 
-def _version(dist: str) -> str:
-    """The version of the module this process runs (its ``__version__`` when imported), else
-    the installed distribution's."""
-    import sys
-    from importlib.metadata import PackageNotFoundError, version
-
-    mod = sys.modules.get(dist)
-    if mod is not None and isinstance(getattr(mod, "__version__", None), str):
-        return f"{dist}=={mod.__version__}"
-    try:
-        return f"{dist}=={version(dist)}"
-    except PackageNotFoundError:
-        return f"{dist} absent"
-
-
 @functools.cache
 def _installation() -> tuple:
     """What cannot change within a process: jaxsat's source, the versions, the CPU."""
-    from jaxsat.compile_cache import cpu_key
+    from jaxsat.compile_cache import cpu_key, package_version
 
-    versions = [_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy", "ml_dtypes")]
+    dists = ("jax", "jaxlib", "brax", "flax", "numpy", "ml_dtypes")
+    versions = [f"{d}=={package_version(d)}" for d in dists]
     return (_FORMAT, code_digest(), versions, cpu_key())
 
 

@@ -171,15 +171,6 @@ def git_commit(start: str | Path | None = None) -> str | None:
         return None
 
 
-def _version(dist: str) -> str | None:
-    try:
-        from importlib.metadata import version
-
-        return version(dist)
-    except Exception:
-        return None
-
-
 def make_manifest(
     *,
     command: str,
@@ -191,7 +182,7 @@ def make_manifest(
 ) -> dict:
     """The manifest of one run (JSON-serialisable)."""
     import jaxsat
-    from jaxsat.compile_cache import cpu_description
+    from jaxsat.compile_cache import cpu_description, package_version
     from jaxsat.training.checkpoints import policy_hash, resolve_policy_path
 
     ppath = resolve_policy_path(policy)
@@ -212,7 +203,7 @@ def make_manifest(
         "plants": plants or {},
         "versions": {
             "python": platform.python_version(),
-            **{d: _version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")},
+            **{d: package_version(d) for d in ("jax", "jaxlib", "brax", "flax", "numpy")},
         },
         "cpu": {"model": cpu["model"], "machine": cpu["machine"], "cores": os.cpu_count()},
         "platform": platform.platform(),
