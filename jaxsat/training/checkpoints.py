@@ -21,7 +21,6 @@ compares with a runner's.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 import re
@@ -31,13 +30,18 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat._compat import quiet_brax_import
+from jaxsat.training.inference import (
+    network_factory,
+    policy_arrays,
+    policy_from_arrays,
+    policy_from_params,
+)
 from jaxsat.training.policy import (
     ControllerConstants,
     LoadedPolicy,
     check_policy_arrays,
     check_policy_constants,
     controller_of,
-    policy_token,
 )
 from jaxsat.training.rundir import RUN_FILE
 from jaxsat.validation import jsonable, refuse_json_constant
@@ -106,35 +110,6 @@ def env_params_to_json(params) -> dict:
 def env_params_from_json(d: dict) -> dict:
     """JSON dict -> WaypointParams keyword arguments (inverse of env_params_to_json)."""
     return {k: _from_json_value(v) for k, v in d.items()}
-
-
-def network_factory(network_config: dict):
-    """brax PPO network factory for a jaxsat network description."""
-    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
-    from brax.training import networks as brax_networks
-    from brax.training.agents.ppo import networks as ppo_networks
-
-    return functools.partial(
-        ppo_networks.make_ppo_networks,
-        policy_hidden_layer_sizes=tuple(network_config["policy_hidden"]),
-        value_hidden_layer_sizes=tuple(network_config["value_hidden"]),
-        activation=brax_networks.ACTIVATION[network_config["activation"]],
-        distribution_type=network_config["distribution_type"],
-    )
-
-
-def _make_networks(network_config: dict):
-    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
-    from brax.training.acme import running_statistics
-
-    normalize = lambda x, y: x  # noqa: E731
-    if network_config["normalize_observations"]:
-        normalize = running_statistics.normalize
-    return network_factory(network_config)(
-        network_config["observation_size"],
-        network_config["action_size"],
-        preprocess_observations_fn=normalize,
-    )
 
 
 # --- checkpoints ---------------------------------------------------------------------------
@@ -227,67 +202,6 @@ def checkpoint_network_config(path) -> dict:
 # --- policies ------------------------------------------------------------------------------
 
 
-def _policy_arrays(params) -> dict[str, np.ndarray]:
-    """Flatten (normalizer, policy params, ...) into float32 arrays keyed by path."""
-    from flax import traverse_util
-
-    norm, policy = params[0], params[1]
-    out = {
-        "normalizer/mean": np.asarray(norm.mean, np.float32),
-        "normalizer/std": np.asarray(norm.std, np.float32),
-    }
-    flat = traverse_util.flatten_dict(policy, sep="/")
-    for k, v in flat.items():
-        out[f"policy/{k}"] = np.asarray(v, np.float32)
-    return out
-
-
-def _policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, controller, meta):
-    import jax
-    import jax.numpy as jnp
-
-    quiet_brax_import()  # brax would print mujoco's warp notice to stdout
-    from brax.training.acme import running_statistics
-    from brax.training.agents.ppo import networks as ppo_networks
-    from flax import traverse_util
-
-    nets = _make_networks(network_config)
-    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-    policy_flat = {
-        k[len("policy/") :]: f32(v) for k, v in arrays.items() if k.startswith("policy/")
-    }
-    policy_params = traverse_util.unflatten_dict(policy_flat, sep="/")
-    norm = running_statistics.NestedMeanStd(
-        mean=f32(arrays["normalizer/mean"]), std=f32(arrays["normalizer/std"])
-    )
-    inference = ppo_networks.make_inference_fn(nets)((norm, policy_params), deterministic=True)
-    n_obs, n_act = network_config["observation_size"], network_config["action_size"]
-
-    def policy(obs: jax.Array) -> jax.Array:
-        """Deterministic action (..., 3) in [-1, 1] for observations (..., 6), float32."""
-        obs = jnp.asarray(obs)
-        if obs.shape[-1:] != (n_obs,):
-            raise ValueError(f"policy: obs must have shape (..., {n_obs}), got {obs.shape}")
-        lead = obs.shape[:-1]
-        flat = obs.reshape((-1, n_obs)).astype(jnp.float32)
-        act, _ = inference(flat, None)
-        return act.astype(jnp.float32).reshape(lead + (n_act,))
-
-    controller = controller or ControllerConstants()
-    token = policy_token(arrays, network_config, controller)
-    return LoadedPolicy(policy, controller, network_config, meta or {}).with_token(token)
-
-
-def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:
-    """Deterministic batched policy from training params (as returned by brax / checkpoints).
-
-    controller: the constants trained with (a ControllerConstants, a WaypointParams or a
-    dict); None: the defaults.
-    """
-    controller = None if controller is None else ControllerConstants.of(controller)
-    return _policy_from_arrays(_policy_arrays(params), network_config, controller, None)
-
-
 def policy_from_checkpoint(path) -> LoadedPolicy:
     """Deterministic batched policy from a checkpoint (step, checkpoints or run directory);
     its constants come from the run's run.json when the checkpoint sits in a run directory."""
@@ -318,7 +232,7 @@ def export_policy(out_dir, params, network_config: dict, meta: dict, *, controll
             "refusing to overwrite"
         )
     out_dir.mkdir(parents=True, exist_ok=True)
-    arrays = _policy_arrays(params)
+    arrays = policy_arrays(params)
     tmp = out_dir / (EXPORT_PARAMS + ".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     tmp.replace(out_dir / EXPORT_PARAMS)
@@ -404,4 +318,4 @@ def load_policy(path=None) -> LoadedPolicy:
     except (ValueError, TypeError) as e:
         msg = str(e) if str(path) in str(e) else f"policy {path}: policy.json: {e}"
         raise CheckpointError(msg) from None
-    return _policy_from_arrays(arrays, meta["network"], controller, meta)
+    return policy_from_arrays(arrays, meta["network"], controller, meta)
