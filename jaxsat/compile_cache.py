@@ -15,8 +15,7 @@ jaxlib version keeps each machine on its own entries: the folder in use is alway
 Every entry point (``evaluate.py`` and its commands, ``train.py``, the benchmarks) calls
 :func:`configure` in ``main()``; the test suite points it at a folder inside pytest's own cache
 (``tests/conftest.py``). Importing this module imports no jax. Clear the cache with
-``rm -rf ~/.cache/jaxsat/xla`` (it only holds compiled programs). Its ``programs/``
-subfolder is ``jaxsat.program_store``'s: executables a warm process loads without tracing.
+``rm -rf ~/.cache/jaxsat/xla`` (it only holds compiled programs).
 """
 
 from __future__ import annotations

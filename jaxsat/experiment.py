@@ -21,7 +21,6 @@ import numpy as np
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant as make_preset
-from jaxsat.program_store import stored
 from jaxsat.scenarios import Scenario
 from jaxsat.tasks.waypoints import WaypointTask, run_batch, task_from_arrays
 
@@ -187,9 +186,8 @@ def _run_batch_program(
 
 
 _STATIC = ("num_steps", "trajectory", "mesh")
-#: One program per (plant, filter, policy, task shape, run count): kept on disk after its
-#: first compile (``jaxsat.program_store``), so a warm process neither traces nor lowers it.
-_run_batch = stored(jax.jit(_run_batch_program, static_argnames=_STATIC), static_argnames=_STATIC)
+#: One program per (plant, filter, policy, task shape, run count).
+_run_batch = jax.jit(_run_batch_program, static_argnames=_STATIC)
 
 
 def run_scenario(

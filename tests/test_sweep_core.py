@@ -81,9 +81,9 @@ def test_a_formerly_separate_factor_runs_as_one_compiled_program():
         replicates=3,
     )
     assert len(plan(d)) == 1
-    before = _chunk_program.jitted._cache_size()
+    before = _chunk_program._cache_size()
     t = run_sweep(d, pd_policy, progress=False).to_pydict()
-    assert _chunk_program.jitted._cache_size() - before == 1
+    assert _chunk_program._cache_size() - before == 1
     assert t["run_id"] == list(range(12))
     time_s = np.asarray(t["time_s"]).reshape(4, 3)
     assert np.all(time_s.std(axis=1) > 0)  # every replicate its own jitter draws

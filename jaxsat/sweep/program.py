@@ -18,7 +18,6 @@ import numpy as np
 
 from jaxsat.experiment import METRICS
 from jaxsat.loop import ClosedLoop
-from jaxsat.program_store import stored
 from jaxsat.tasks.waypoints import run_runs
 
 
@@ -63,11 +62,7 @@ def _chunk_program_fn(spec: ChunkSpec, controller, const, keys, batched):
     return blocks(keys, batched, const)
 
 
-#: Kept on disk after its first compile (``jaxsat.program_store``): a sweep in a warm process
-#: neither traces nor lowers its chunk programs. ``_chunk_program.jitted`` is the jax.jit.
-_chunk_program = stored(
-    jax.jit(_chunk_program_fn, static_argnames=("spec",)), static_argnames=("spec",)
-)
+_chunk_program = jax.jit(_chunk_program_fn, static_argnames=("spec",))
 
 
 @jax.jit

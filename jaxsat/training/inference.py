@@ -1,5 +1,5 @@
 """brax PPO networks for a jaxsat network description, and the deterministic policy built from
-their weights (a ``LoadedPolicy`` carrying its ``policy_token``). ``jaxsat.training.checkpoints``
+their weights (a ``LoadedPolicy`` carrying its ``policy_digest``). ``jaxsat.training.checkpoints``
 reads and writes the weights; this module turns them into functions."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import functools
 import numpy as np
 
 from jaxsat._compat import quiet_brax_import
-from jaxsat.training.policy import ControllerConstants, LoadedPolicy, policy_token
+from jaxsat.training.policy import ControllerConstants, LoadedPolicy, policy_digest
 
 __all__ = ["network_factory", "policy_arrays", "policy_from_arrays", "policy_from_params"]
 
@@ -93,8 +93,8 @@ def policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, cont
         return act.astype(jnp.float32).reshape(lead + (n_act,))
 
     controller = controller or ControllerConstants()
-    token = policy_token(arrays, network_config, controller)
-    return LoadedPolicy(policy, controller, network_config, meta or {}).with_token(token)
+    digest = policy_digest(arrays, network_config, controller)
+    return LoadedPolicy(policy, controller, network_config, meta or {}).with_digest(digest)
 
 
 def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:

@@ -68,27 +68,27 @@ def controller_of(meta: dict) -> ControllerConstants:
 class LoadedPolicy:
     """A deterministic policy obs (..., 6) -> action (..., 3) in [-1, 1] with the controller
     constants it was trained with. Hashable (by the network function and the constants), so
-    it can be a static jit argument; network_config and meta take no part in it. token: a
-    digest of the weights, network and constants (``policy_token``) naming the function for
-    ``jaxsat.program_store``; only the loader sets it (``with_token``), so a policy built
-    from any other function, or copied with ``dataclasses.replace``, has '' (not stored)."""
+    it can be a static jit argument; network_config and meta take no part in it. digest: the
+    policy's identity, a SHA-256 of its weights, network and constants (``policy_digest``),
+    recorded in every manifest; only the loader sets it (``with_digest``), so a policy built
+    from any other function, or copied with ``dataclasses.replace``, has ''."""
 
     fn: Callable
     controller: ControllerConstants = ControllerConstants()
     network_config: dict = dataclasses.field(default_factory=dict, compare=False)
     meta: dict = dataclasses.field(default_factory=dict, compare=False)  # policy.json
-    token: str = dataclasses.field(default="", init=False, compare=False)
+    digest: str = dataclasses.field(default="", init=False, compare=False)
 
     def __call__(self, obs):
         return self.fn(obs)
 
-    def with_token(self, token: str) -> LoadedPolicy:
-        """This policy naming its function by `token` (the loader's ``policy_token``)."""
-        object.__setattr__(self, "token", token)
+    def with_digest(self, digest: str) -> LoadedPolicy:
+        """This policy identified by `digest` (the loader's ``policy_digest``)."""
+        object.__setattr__(self, "digest", digest)
         return self
 
 
-def policy_token(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
+def policy_digest(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
     """SHA-256 of a policy's weights (name, dtype, shape, bytes), network and constants."""
     import hashlib
     import json
