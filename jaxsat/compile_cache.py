@@ -16,13 +16,27 @@ Every entry point (``evaluate.py`` and its commands, ``train.py``, the benchmark
 :func:`configure` in ``main()``; the test suite points it at a folder inside pytest's own cache
 (``tests/conftest.py``). Importing this module imports no jax. Clear the cache with
 ``rm -rf ~/.cache/jaxsat/xla`` (it only holds compiled programs).
+
+A cache may make a run faster, never different. JAX names an entry by the hash of the program
+it compiled but does not check that the file holds that program, so a file copied over another
+entry's name (or written by someone else) would run in its place. Every entry is therefore
+sealed: ``<entry>.seal`` holds an HMAC-SHA256 of the entry's name and bytes under a per-user
+secret kept outside the cache (``~/.config/jaxsat/cache.key``, mode 0600). ``configure``
+deletes every entry whose seal is missing or wrong before JAX can read it (so a swapped, forged
+or half-written entry is compiled again); this process's own new entries are sealed after each
+compile and at exit. Folders are created mode 0700. An entry planted while a process runs and
+before its next compile would be sealed by it: the folder must be writable by its owner only.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
+import hmac
 import os
 import platform
+import secrets
+import time
 from pathlib import Path
 
 __all__ = [
@@ -35,6 +49,8 @@ __all__ = [
     "default_cache_dir",
     "package_version",
     "resolve_cache_dir",
+    "seal_new_entries",
+    "verify_entries",
 ]
 
 #: Parent of the per-CPU cache folders.
@@ -119,6 +135,107 @@ def add_option(parser) -> None:
     )
 
 
+_ENTRY = "-cache"  # suffix of JAX's cache entries
+_SEAL = ".seal"
+
+
+def _key_file() -> Path:
+    base = os.environ.get("XDG_CONFIG_HOME") or os.path.join(os.path.expanduser("~"), ".config")
+    return Path(base) / "jaxsat" / "cache.key"
+
+
+def _secret() -> bytes:
+    """The per-user sealing secret (created once, mode 0600)."""
+    path = _key_file()
+    try:
+        key = path.read_bytes()
+        if len(key) == 32:
+            return key
+    except OSError:
+        pass
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "wb") as f:
+        f.write(secrets.token_bytes(32))
+    try:
+        os.link(tmp, path)  # the first process to create it wins; the others read it
+    except FileExistsError:
+        pass
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path.read_bytes()
+
+
+def _seal_of(secret: bytes, entry: Path) -> str:
+    mac = hmac.new(secret, entry.name.encode() + b"\0", hashlib.sha256)
+    mac.update(entry.read_bytes())
+    return mac.hexdigest()
+
+
+def verify_entries(folder: Path) -> int:
+    """Delete every cache entry in `folder` whose seal is missing or does not match its name and
+    bytes (and seals without an entry); returns the number of entries deleted."""
+    secret, removed = _secret(), 0
+    for entry in folder.glob(f"*{_ENTRY}"):
+        seal = entry.with_name(entry.name + _SEAL)
+        try:
+            ok = hmac.compare_digest(seal.read_text().strip(), _seal_of(secret, entry))
+        except (OSError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            entry.unlink(missing_ok=True)
+            seal.unlink(missing_ok=True)
+            removed += 1
+    for seal in folder.glob(f"*{_ENTRY}{_SEAL}"):
+        if not seal.with_name(seal.name[: -len(_SEAL)]).exists():
+            seal.unlink(missing_ok=True)
+    return removed
+
+
+def seal_new_entries(folder: Path, since_ns: int) -> int:
+    """Seal the unsealed entries of `folder` written at or after `since_ns` (this process's
+    new entries); returns how many were sealed."""
+    secret, n = _secret(), 0
+    for entry in folder.glob(f"*{_ENTRY}"):
+        seal = entry.with_name(entry.name + _SEAL)
+        try:
+            if seal.exists() or entry.stat().st_mtime_ns < since_ns:
+                continue
+            tmp = seal.with_name(f".{seal.name}.{os.getpid()}.tmp")
+            tmp.write_text(_seal_of(secret, entry))
+            os.replace(tmp, seal)
+            n += 1
+        except OSError:
+            continue  # deleted meanwhile (another process's verification): compiled again
+    return n
+
+
+_SEALING: dict = {}  # the folder this process writes to and when it started using it
+
+
+def _seal_pending(*_args, **_kw) -> None:
+    folder = _SEALING.get("folder")
+    if folder is not None:
+        seal_new_entries(folder, _SEALING["since_ns"])
+
+
+def _on_event(event: str, **_kw) -> None:
+    if event == "/jax/compilation_cache/cache_misses":  # about to write an entry: seal earlier
+        _seal_pending()
+
+
+def _start_sealing(folder: Path | None) -> None:
+    import jax
+
+    if not _SEALING:
+        jax.monitoring.register_event_listener(_on_event)
+        atexit.register(_seal_pending)
+    else:
+        _seal_pending()  # entries of the folder in use until now
+    _SEALING.update(folder=folder, since_ns=time.time_ns() - 100_000_000)
+
+
 def configure(enabled: bool = True, environ=None) -> Path | None:
     """Turn JAX's persistent compilation cache on (at :func:`resolve_cache_dir`) or off.
 
@@ -134,7 +251,8 @@ def configure(enabled: bool = True, environ=None) -> Path | None:
     folder = resolve_cache_dir(environ) if enabled else None
     if folder is not None:
         try:
-            folder.mkdir(parents=True, exist_ok=True)
+            folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+            verify_entries(folder)  # before JAX can read any entry
         except OSError:
             folder = None  # an unwritable home: run without a persistent cache
     environ[ENV_VAR] = str(folder.parent) if folder is not None else ""
@@ -144,4 +262,5 @@ def configure(enabled: bool = True, environ=None) -> Path | None:
     jax.config.update("jax_enable_compilation_cache", folder is not None)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    _start_sealing(folder)
     return folder

@@ -208,7 +208,8 @@ def run_scenario(
     policy: obs (A, 6) float32 -> action (A, 3) in [-1, 1]; plant: default ``make_plant``;
     rta: a filter ``(rel (A,6), acc (A,3), nominal (A,3) N, n) -> (thrust (A,3), info)`` with
     ``info.active`` and ``info.intervention`` (A,) (``jaxsat.rta.RTAInfo``),
-    default ``make_filter(scenario)``. Returns numpy arrays: each name of METRICS (runs,),
+    default ``make_filter(scenario, plant=plant)`` (a robust filter fitted to the plant
+    run, not the scenario's default). Returns numpy arrays: each name of METRICS (runs,),
     per-agent arrays, and with trajectory=True a dict 'trajectory' of (runs, T, ...) arrays
     up to the last tick any run took (a run's ticks after its own end repeat its last one,
     with "running" False). The metrics are those of trajectory=False (to rounding).
@@ -223,7 +224,7 @@ def run_scenario(
     ):
         raise ValueError(f"run_scenario: seed must be an integer in [0, 2^32 - 1], got {seed!r}")
     plant = make_plant(scenario) if plant is None else plant
-    rta = make_filter(scenario) if (rta is None and scenario.rta) else rta
+    rta = make_filter(scenario, plant=plant) if (rta is None and scenario.rta) else rta
     config = controller_for(policy, plant, config)
     if keys is None:
         keys = run_keys(seed, runs)

@@ -52,6 +52,7 @@ def _episode_info(state) -> dict[str, np.ndarray]:
     return {
         "success": np.asarray(state.metrics["success"] > 0),
         "out_of_bounds": np.asarray(state.info["out_of_bounds"] > 0),
+        "nonfinite_action": np.asarray(state.info["nonfinite_action"] > 0),
         "time_s": np.asarray(es.t, np.float64),
         "distance_m": np.asarray(es.distance, np.float64),
         "delta_v": np.asarray(es.delta_v, np.float64),

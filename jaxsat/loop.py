@@ -7,8 +7,9 @@
 ``WaypointEnv`` adds reward and termination on top of ``step`` (its action comes from outside);
 the scenario runner (``jaxsat.tasks.waypoints``) sequences waypoints on ``act`` + ``step``; the
 RTA harnesses, the baseline's Exp-1 legs, the gymnasium adapters and the sweeps run through
-them. ``ClosedLoop`` is a pytree: the plant's, the filter's and the controller's numbers are
-data (jit arguments, vmappable); the policy and every structural choice are static.
+them. ``ClosedLoop`` is a pytree: the plant's, the filter's and the controller's numbers and
+the policy's weights are data (jit arguments, vmappable); every structural choice (the policy's
+network, the plant's and filter's modes) is static.
 
 Time always comes from the plant (``plant.elapsed``); a stochastic plant gets a fresh key every
 step. Dtypes follow the plant's true state (float32 for training, float64 for evaluation); the
@@ -17,6 +18,7 @@ policy always sees float32.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -26,14 +28,16 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxsat.constants import F_C, OBS_POSITION_SCALE
-from jaxsat.params import config
+from jaxsat.params import config, normalize_field
 from jaxsat.plants.base import Envelope
 from jaxsat.validation import check_positive
 
 __all__ = [
     "Controller",
     "ClosedLoop",
+    "FunctionPolicy",
     "LoopState",
+    "as_policy",
     "StepInfo",
     "policy_input",
     "tree_where",
@@ -131,16 +135,46 @@ def horizon_steps(horizon_s: float, dt: float) -> int:
     return int(math.ceil(steps)) + 10
 
 
-@config(static=("policy",))
+@jax.tree_util.register_static
+@dataclasses.dataclass(frozen=True)
+class FunctionPolicy:
+    """A plain ``obs -> action`` function as a policy: no weights, the function is structure
+    (one program per function object)."""
+
+    fn: Callable
+
+    def __call__(self, obs):
+        return self.fn(obs)
+
+
+def as_policy(policy):
+    """A policy as a jit argument: a pytree policy (weights as leaves) or None as it is, a plain
+    ``obs -> action`` function wrapped in ``FunctionPolicy``. TypeError if not callable."""
+    leaves = [] if policy is None else jax.tree_util.tree_leaves(policy)
+    if policy is None or not (len(leaves) == 1 and leaves[0] is policy):
+        return policy
+    if not callable(policy):
+        raise TypeError(f"a policy must be callable, got {type(policy).__name__}")
+    return FunctionPolicy(policy)
+
+
+@config
 class ClosedLoop:
     """A plant, an optional policy (obs (A, 6) float32 -> action (A, 3) in [-1, 1]), an
     optional RTA filter ``(meas, acc, nominal, n) -> (thrust, RTAInfo)`` and the controller
-    constants, composed into one step (see the module docstring)."""
+    constants, composed into one step (see the module docstring).
+
+    The policy is data: a pytree policy (``jaxsat.training.policy.LoadedPolicy``: static
+    apply function, weights as leaves) runs every policy of one network in one program; a plain
+    function is wrapped in ``FunctionPolicy`` (structure)."""
 
     plant: Any
-    policy: Callable | None = None
+    policy: Any = None
     rta: Any = None
     controller: Controller = Controller()
+
+    def __post_init__(self):
+        normalize_field(self, "policy", as_policy(self.policy))
 
     def init(self, rel0: jax.Array, key: jax.Array) -> LoopState:
         """Loop state from Hill relative states rel0 (A, 6)."""

@@ -13,12 +13,11 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from jaxsat.loop import tree_where
+from jaxsat.loop import as_policy, tree_where
 
 __all__ = ["rollout_episodes", "episode_summaries"]
 
 
-@functools.partial(jax.jit, static_argnames=("env", "policy", "num_steps", "trajectory"))
 def rollout_episodes(
     env,
     policy: Callable[[jax.Array], jax.Array],
@@ -31,7 +30,19 @@ def rollout_episodes(
     Returns (final brax State batched (B, ...), traj) where traj is None or, with
     trajectory=True, a dict of time-major arrays: 'rel' (T, B, 6) true Hill state after each
     step, 'action' (T, B, 3), 'reward' (T, B), 'alive' (T, B) (1 while the episode runs).
+    The policy is data (a ``LoadedPolicy``'s weights are arguments of the program).
     """
+    return _rollout(env, as_policy(policy), keys, num_steps, trajectory)
+
+
+@functools.partial(jax.jit, static_argnames=("env", "num_steps", "trajectory"))
+def _rollout(
+    env,
+    policy: Callable[[jax.Array], jax.Array],
+    keys: jax.Array,
+    num_steps: int | None = None,
+    trajectory: bool = False,
+):
     num_steps = env.params.max_steps if num_steps is None else num_steps
     state0 = jax.vmap(env.reset)(keys)
     step = jax.vmap(env.step)

@@ -198,7 +198,7 @@ def cmd_scenario(args) -> int:
                     sc,
                     t,
                     title=f"{sc.name} ({sc.plant} plant)",
-                    rta=rta if rta is not None else make_filter(sc),
+                    rta=rta if rta is not None else make_filter(sc, plant=plant),
                 )
             )
     if args.json:

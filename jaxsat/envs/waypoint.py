@@ -6,7 +6,8 @@ Reward      alpha / (|e| + 1) + beta (|e_prev| - |e|) - nu |dv|_1 * 1{|dv| > v_l
             + success_bonus * 1{success} - step_cost - fuel_cost * dV,   e = dr - dr_g,
             v_lim = min(eta sigma |e|, speed_cap)
 Termination success |e| < success_radius; out of bounds (any |dr_k| > position_bound);
-            time >= max_time is a truncation (info['time_limit'] = 1), not a failure terminal.
+            time >= max_time is a truncation (info['time_limit'] = 1), not a failure terminal;
+            a non-finite action ends the episode with reward NaN (info['nonfinite_action']).
 
 The success bonus, the step cost and the speed cap are additions to the paper's reward. Without
 a bonus or cost a policy can hover just outside the success sphere forever (the parking trap,
@@ -158,6 +159,15 @@ class WaypointEnv(Env):
         )
         self._dtype = jnp.dtype(params.dtype)
 
+    # An env is a static argument of the programs that roll it out (``jaxsat.rollout``): equal
+    # (and one program) when it is of the same class with equal attributes (params, plant,
+    # filter, ...: every attribute a subclass sets counts), not only when it is the same object.
+    def __eq__(self, other) -> bool:
+        return type(other) is type(self) and vars(other) == vars(self)
+
+    def __hash__(self) -> int:
+        return hash((type(self), tuple(sorted(vars(self).items()))))
+
     # brax Env interface -------------------------------------------------------------------
     @property
     def observation_size(self) -> int:
@@ -215,14 +225,22 @@ class WaypointEnv(Env):
             held=ls.held,
         )
         obs = self._obs(self.plant.observe(pstate)[0], goal)
-        info = {"time_limit": zero, "out_of_bounds": zero}
+        info = {"time_limit": zero, "out_of_bounds": zero, "nonfinite_action": zero}
         metrics = {"success": zero, **{k: zero for k in self.metric_names}}
         return State(es, obs, zero, zero, metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         p, dt = self.params, self._dtype
         es: EnvState = state.pipeline_state
+        if jnp.shape(action) != (3,):
+            raise ValueError(
+                f"{type(self).__name__}.step: action must have shape (3,) (thrust per axis in "
+                f"[-1, 1]), got shape {jnp.shape(action)}"
+            )
         u = jnp.clip(jnp.asarray(action, dt), -1.0, 1.0)
+        # A non-finite action is not hidden: zero thrust is applied (the plant stays
+        # finite), the episode ends, info['nonfinite_action'] = 1 and the reward is NaN.
+        bad_action = ~jnp.all(jnp.isfinite(u))
         u = jnp.where(jnp.isfinite(u), u, 0.0)
         actions = self._actions(es, u)
         ls, si = self.loop.step(LoopState(es.plant, es.key, es.acc, es.held), actions)
@@ -245,7 +263,8 @@ class WaypointEnv(Env):
             - p.fuel_cost * si.delta_v[0].astype(dt)
             - self._penalty(si)
         )
-        done = success | oob | timeout
+        reward = jnp.where(bad_action, jnp.nan, reward)
+        done = success | oob | timeout | bad_action
         es = EnvState(
             plant=ls.plant,
             goal=es.goal,
@@ -263,6 +282,7 @@ class WaypointEnv(Env):
         info = dict(state.info)
         info["time_limit"] = timeout.astype(dt)
         info["out_of_bounds"] = oob.astype(dt)
+        info["nonfinite_action"] = bad_action.astype(dt)
         metrics = dict(state.metrics)
         metrics["success"] = success.astype(dt)
         metrics.update(self._step_metrics(si))

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -37,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsat.experiment import METRICS, controller_for
-from jaxsat.loop import ClosedLoop
+from jaxsat.loop import ClosedLoop, as_policy
 from jaxsat.tasks.waypoints import run_task
 
 __all__ = ["SMOOTH_METRICS", "surrogate", "affine_leaves", "gradient_search"]
@@ -132,17 +131,16 @@ class GradSpec:
     """The static part of the gradient program (the metric is data: one compile serves all)."""
 
     treedef: Any
-    policy: Callable
     num_steps: int
 
 
 @functools.partial(jax.jit, static_argnames=("spec",))
 def _grad_step(spec: GradSpec, data: tuple, u):
     """vmap over restarts of value_and_grad(weight . surrogates) w.r.t. u in the unit box;
-    data = (controller, L0, J, x0, lo, hi, tau, weight, keys); weight (len(SMOOTH_METRICS),)
-    picks the metric and its sign. Returns the objective, every metric of the run's summary
-    (METRICS order) and the gradient."""
-    controller, L0, J, x0, lo, hi, tau, weight, keys = data
+    data = (policy, controller, L0, J, x0, lo, hi, tau, weight, keys); weight
+    (len(SMOOTH_METRICS),) picks the metric and its sign. Returns the objective, every metric
+    of the run's summary (METRICS order) and the gradient."""
+    policy, controller, L0, J, x0, lo, hi, tau, weight, keys = data
 
     def obj(u, key):
         x = lo + u * (hi - lo)
@@ -151,7 +149,7 @@ def _grad_step(spec: GradSpec, data: tuple, u):
             for l0, j in zip(L0, J, strict=True)
         ]
         plant, rta, task = jax.tree.unflatten(spec.treedef, leaves)
-        loop = ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller)
+        loop = ClosedLoop(plant, policy=policy, rta=rta, controller=controller)
         summ, traj = run_task(loop, task, key, spec.num_steps, trajectory=True)
         A = traj["true"].shape[1]
         sur = jnp.stack(
@@ -179,14 +177,14 @@ def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None)
     treedef, L0, J, x0, num_steps, plant0 = affine_leaves(cfg, lo, hi, cfg.seed)
     controller = controller_for(policy, plant0)
     sign = 1.0 if c.upper else -1.0
-    spec = GradSpec(treedef, policy, num_steps)
+    spec = GradSpec(treedef, num_steps)
     weight = jnp.asarray([sign if m == c.metric else 0.0 for m in SMOOTH_METRICS])
     mi = METRICS.index(c.metric)
     rng = np.random.default_rng([cfg.seed, 16, 4])
     u = rng.uniform(size=(restarts, len(lo)))
     keys = jnp.asarray(run_keys(cfg.level_seed(99), np.arange(restarts)))
-    args = (controller, L0, J, jnp.asarray(x0), jnp.asarray(lo), jnp.asarray(hi), tau, weight)
-    args = args + (keys,)
+    bounds = (jnp.asarray(x0), jnp.asarray(lo), jnp.asarray(hi))
+    args = (as_policy(policy), controller, L0, J, *bounds, tau, weight, keys)
     m1, m2 = np.zeros_like(u), np.zeros_like(u)
     b1, b2, eps, lr = 0.9, 0.999, 1e-8, float(o["lr"])
     best_u, best_m = u.copy(), np.full(restarts, -np.inf)

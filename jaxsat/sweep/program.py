@@ -9,7 +9,6 @@ passed once. Both are jit arguments (data): new values, the same program.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -30,24 +29,26 @@ def _merge(treedef, mask, const, batched):
 @dataclasses.dataclass(frozen=True)
 class ChunkSpec:
     """The static part of a chunk program: the per-run (plant, rta, task) tree structure, which
-    of its leaves are batched, the policy, the loop length and the device mesh (or None)."""
+    of its leaves are batched, the loop length and the device mesh (or None). The policy is
+    data (an argument of the program): one program serves every policy of one network."""
 
     treedef: Any
     mask: tuple[bool, ...]
-    policy: Callable
     num_steps: int
     mesh: Any = None
 
 
-def _chunk_program_fn(spec: ChunkSpec, controller, const, keys, batched):
+def _chunk_program_fn(spec: ChunkSpec, driver, const, keys, batched):
     """Blocks of runs: keys (NB, B, 2) and the varying leaves (NB, B, ...) -> summaries
     (NB, B). Blocks run one after another on each device (lax.map), the runs of a block
-    together (``run_runs``); const holds the leaves shared by every run (None where batched)."""
+    together (``run_runs``); driver = (policy, controller), shared by every run; const holds
+    the leaves shared by every run (None where batched)."""
+    policy, controller = driver
 
     def blocks(keys, batched, const):
         def make(bl):
             plant, rta, task = _merge(spec.treedef, spec.mask, const, bl)
-            return ClosedLoop(plant, policy=spec.policy, rta=rta, controller=controller), task
+            return ClosedLoop(plant, policy=policy, rta=rta, controller=controller), task
 
         def block(b):
             s = run_runs(make, b[0], b[1], spec.num_steps)[0]

@@ -92,9 +92,9 @@ def _worker_class(ray):
 
             if key not in self.shared:
                 self.shared[key] = ray.get(shared_box[0])
-            spec, controller, const = self.shared[key]
+            spec, driver, const = self.shared[key]
             res = _chunk_program(
-                spec, controller, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
+                spec, driver, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
             )
             return {k: np.asarray(v) for k, v in res.items()}
 

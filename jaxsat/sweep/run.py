@@ -13,6 +13,7 @@ import numpy as np
 
 from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
 from jaxsat.experiment import METRICS, RunConfig, controller_for
+from jaxsat.loop import as_policy
 from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
@@ -44,8 +45,9 @@ class Job:
 
     group: index of the group (program); seq: the chunk's sequence number (its part name);
     ids: the chunk's run ids; missing: which of them still need writing; shared: (ChunkSpec,
-    controller, constant leaves), the same object for every chunk of a group; keys (NB, B, 2)
-    and batched (list of (NB, B, ...)): the chunk's run keys and varying leaves (numpy)."""
+    (policy, controller), constant leaves), the same object for every chunk of a group;
+    keys (NB, B, 2) and batched (list of (NB, B, ...)): the chunk's run keys and varying
+    leaves (numpy)."""
 
     group: int
     seq: int
@@ -71,10 +73,8 @@ class LocalExecutor:
 
         put = (lambda a: shard_batch(a, self.mesh)) if self.mesh.size > 1 else jnp.asarray
         for job in jobs:
-            spec, controller, const = job.shared
-            res = _chunk_program(
-                spec, controller, const, put(job.keys), [put(a) for a in job.batched]
-            )
+            spec, driver, const = job.shared
+            res = _chunk_program(spec, driver, const, put(job.keys), [put(a) for a in job.batched])
             yield job, to_host(res)
 
 
@@ -85,8 +85,8 @@ def _jobs(design, groups, policy, config, *, chunk_runs, done, devices, mesh):
         n = len(g.run_ids)
         b, per_chunk, n_chunks = _layout(n, design.block, chunk_runs, devices)
         span = b * per_chunk
-        spec = ChunkSpec(g.treedef, g.batched_mask, policy, g.num_steps, mesh)
-        shared = (spec, config, list(g.const))
+        spec = ChunkSpec(g.treedef, g.batched_mask, g.num_steps, mesh)
+        shared = (spec, (as_policy(policy), config), list(g.const))
         for ci in range(n_chunks):
             sl = slice(ci * span, min((ci + 1) * span, n))
             ids = g.run_ids[sl]

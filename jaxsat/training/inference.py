@@ -4,14 +4,22 @@ reads and writes the weights; this module turns them into functions."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 
 import numpy as np
 
 from jaxsat._compat import quiet_brax_import
 from jaxsat.training.policy import ControllerConstants, LoadedPolicy, policy_digest
 
-__all__ = ["network_factory", "policy_arrays", "policy_from_arrays", "policy_from_params"]
+__all__ = [
+    "DeterministicApply",
+    "network_factory",
+    "policy_arrays",
+    "policy_from_arrays",
+    "policy_from_params",
+]
 
 
 def network_factory(network_config: dict):
@@ -59,18 +67,45 @@ def policy_arrays(params) -> dict[str, np.ndarray]:
     return out
 
 
+@functools.cache
+def _networks_of(network_json: str):
+    return _make_networks(json.loads(network_json))
+
+
+@dataclasses.dataclass(frozen=True)
+class DeterministicApply:
+    """The deterministic action of a brax PPO policy network: ``(params, obs (..., n_obs)) ->
+    action (..., n_act)`` float32, params = (normalizer NestedMeanStd, policy params). Equal
+    (and one traced program) for every policy of one network description (canonical JSON)."""
+
+    network: str
+
+    def __call__(self, params, obs):
+        import jax.numpy as jnp
+        from brax.training.agents.ppo import networks as ppo_networks
+
+        cfg = json.loads(self.network)
+        n_obs, n_act = cfg["observation_size"], cfg["action_size"]
+        obs = jnp.asarray(obs)
+        if obs.shape[-1:] != (n_obs,):
+            raise ValueError(f"policy: obs must have shape (..., {n_obs}), got {obs.shape}")
+        lead = obs.shape[:-1]
+        flat = obs.reshape((-1, n_obs)).astype(jnp.float32)
+        inference = ppo_networks.make_inference_fn(_networks_of(self.network))
+        act, _ = inference(params, deterministic=True)(flat, None)
+        return act.astype(jnp.float32).reshape(lead + (n_act,))
+
+
 def policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, controller, meta):
-    """The deterministic policy of an export's arrays (``policy_arrays``) for its network;
+    """The deterministic policy of an export's arrays (``policy_arrays``) for its network:
+    a ``LoadedPolicy`` whose weights are data (``DeterministicApply`` + a params pytree);
     controller: ControllerConstants (None: the defaults); meta: policy.json (or None)."""
-    import jax
     import jax.numpy as jnp
 
     quiet_brax_import()  # brax would print mujoco's warp notice to stdout
     from brax.training.acme import running_statistics
-    from brax.training.agents.ppo import networks as ppo_networks
     from flax import traverse_util
 
-    nets = _make_networks(network_config)
     f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
     policy_flat = {
         k[len("policy/") :]: f32(v) for k, v in arrays.items() if k.startswith("policy/")
@@ -79,22 +114,13 @@ def policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, cont
     norm = running_statistics.NestedMeanStd(
         mean=f32(arrays["normalizer/mean"]), std=f32(arrays["normalizer/std"])
     )
-    inference = ppo_networks.make_inference_fn(nets)((norm, policy_params), deterministic=True)
-    n_obs, n_act = network_config["observation_size"], network_config["action_size"]
-
-    def policy(obs: jax.Array) -> jax.Array:
-        """Deterministic action (..., 3) in [-1, 1] for observations (..., 6), float32."""
-        obs = jnp.asarray(obs)
-        if obs.shape[-1:] != (n_obs,):
-            raise ValueError(f"policy: obs must have shape (..., {n_obs}), got {obs.shape}")
-        lead = obs.shape[:-1]
-        flat = obs.reshape((-1, n_obs)).astype(jnp.float32)
-        act, _ = inference(flat, None)
-        return act.astype(jnp.float32).reshape(lead + (n_act,))
-
+    apply = DeterministicApply(json.dumps(network_config, sort_keys=True))
     controller = controller or ControllerConstants()
     digest = policy_digest(arrays, network_config, controller)
-    return LoadedPolicy(policy, controller, network_config, meta or {}).with_digest(digest)
+    policy = LoadedPolicy(
+        apply, controller, network_config, meta or {}, params=(norm, policy_params)
+    )
+    return policy.with_digest(digest)
 
 
 def policy_from_params(params, network_config: dict, controller=None) -> LoadedPolicy:

@@ -3,7 +3,7 @@
 ``ControllerConstants``: what a policy's actions and observations mean (f_c, mass, dt,
 obs_position_scale). ``LoadedPolicy``: the callable ``load_policy`` returns, carrying them.
 ``check_policy_constants``: a runner's refusal of a policy trained with other constants.
-Plain Python: no jax, no brax.
+No brax: the network's apply function comes from ``jaxsat.training.inference``.
 """
 
 from __future__ import annotations
@@ -11,6 +11,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import Any
+
+import jax
 
 from jaxsat.constants import DEPUTY_MASS, DT, F_C, OBS_POSITION_SCALE
 
@@ -64,28 +67,50 @@ def controller_of(meta: dict) -> ControllerConstants:
     return ControllerConstants()
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class LoadedPolicy:
     """A deterministic policy obs (..., 6) -> action (..., 3) in [-1, 1] with the controller
-    constants it was trained with. Hashable (by the network function and the constants), so
-    it can be a static jit argument; network_config and meta take no part in it. digest: the
-    policy's identity, a SHA-256 of its weights, network and constants (``policy_digest``),
-    recorded in every manifest; only the loader sets it (``with_digest``), so a policy built
-    from any other function, or copied with ``dataclasses.replace``, has ''."""
+    constants it was trained with.
+
+    Weights are data: ``fn(params, obs)`` is the network's apply function (static, compared by
+    the network it describes) and ``params`` its weights pytree; with ``params=None``, ``fn`` is
+    a plain ``obs -> action`` function. A LoadedPolicy is a pytree (leaves: ``params``; static:
+    ``fn`` and ``controller``), so it is passed to jitted programs as an ordinary argument and
+    every policy of one network shape runs in one compiled program. It is not hashable (two
+    policies of one network differ only in their weights): never a static jit argument.
+    digest: the policy's identity, a SHA-256 of its weights, network and constants
+    (``policy_digest``), recorded in every manifest; only the loader sets it
+    (``with_digest``), so a policy built any other way has ''. network_config and meta
+    (policy.json) describe the export and are not carried into traced copies."""
 
     fn: Callable
     controller: ControllerConstants = ControllerConstants()
-    network_config: dict = dataclasses.field(default_factory=dict, compare=False)
-    meta: dict = dataclasses.field(default_factory=dict, compare=False)  # policy.json
-    digest: str = dataclasses.field(default="", init=False, compare=False)
+    network_config: dict = dataclasses.field(default_factory=dict)
+    meta: dict = dataclasses.field(default_factory=dict)  # policy.json
+    params: Any = None
+    digest: str = dataclasses.field(default="", init=False)
+
+    __hash__ = None  # weights are data: never a static jit argument or a cache key
 
     def __call__(self, obs):
-        return self.fn(obs)
+        return self.fn(obs) if self.params is None else self.fn(self.params, obs)
 
     def with_digest(self, digest: str) -> LoadedPolicy:
         """This policy identified by `digest` (the loader's ``policy_digest``)."""
         object.__setattr__(self, "digest", digest)
         return self
+
+
+def _flatten_policy(p: LoadedPolicy):
+    return (p.params,), (p.fn, p.controller)
+
+
+def _unflatten_policy(aux, children) -> LoadedPolicy:
+    fn, controller = aux
+    return LoadedPolicy(fn, controller, params=children[0])
+
+
+jax.tree_util.register_pytree_node(LoadedPolicy, _flatten_policy, _unflatten_policy)
 
 
 def policy_digest(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
