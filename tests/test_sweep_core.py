@@ -30,7 +30,8 @@ def test_factor_table_is_derived_from_the_config_fields():
     assert not FACTORS["mocap_latency"].batched  # a whole number of lab samples: structure
     assert FACTORS["waypoint_timeout"].batched
     # data that also sets derived static values: the substep counts, the exact CW matrices
-    assert FACTORS["jitter"].role == FACTORS["latency"].role == FACTORS["cw_n"].role == "grouped"
+    assert FACTORS["jitter"].role == FACTORS["latency"].role == "grouped"
+    assert FACTORS["cw_n"].role == FACTORS["cw_mass"].role == "structure"
     for f in ("mass", "mu", "r_e", "j2"):  # the J2 plant's own numbers, by field name
         assert FACTORS[f"j2_{f}"].batched
 

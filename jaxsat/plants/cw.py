@@ -16,15 +16,16 @@ from jaxsat.validation import check_positive
 ENVELOPE_SAMPLES = 10
 
 
-@config(static=("dt", "dtype"), derived_static=("phi", "gamma", "sub"))
+@config(static=("n", "dt", "mass", "dtype"), derived_static=("phi", "gamma", "sub"))
 class CWPlant(Plant):
     """Linear CW plant: rel_{k+1} = Phi(dt) rel_k + Gamma(dt) u_k (exact ZOH, SPEC section 3).
 
     Phi and Gamma are computed on the host in float64 at construction (numpy, whatever JAX's
-    x64 setting) and applied in ``dtype`` (float32 for training) as compile-time constants:
-    n and mass are data for their other uses (the RTA's drift model, delta-v), but a new n, dt
-    or mass is a new program through the matrices (static). Deterministic: ``step`` ignores
-    its key.
+    x64 setting: float32 training has no float64 in the graph) and applied in ``dtype``
+    (float32 for training) as compile-time constants. So n, dt and mass are structure
+    (static): a new value is a new program, and nothing can vary one of them as data while the
+    matrices keep the old value (a ``RandomizedPlant`` refuses them; a sweep groups their
+    levels into programs). Deterministic: ``step`` ignores its key.
     """
 
     stochastic = False

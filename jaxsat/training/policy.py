@@ -3,7 +3,9 @@
 ``ControllerConstants``: what a policy's actions and observations mean (f_c, mass, dt,
 obs_position_scale). ``LoadedPolicy``: the callable ``load_policy`` returns, carrying them.
 ``check_policy_constants``: a runner's refusal of a policy trained with other constants.
-No brax: the network's apply function comes from ``jaxsat.training.inference``.
+No jax, no brax at import (the CLIs import this module before they need jax): the network's
+apply function comes from ``jaxsat.training.inference``, and ``LoadedPolicy`` registers itself
+as a JAX pytree when the first one is made.
 """
 
 from __future__ import annotations
@@ -12,8 +14,6 @@ import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
-
-import jax
 
 from jaxsat.constants import DEPUTY_MASS, DT, F_C, OBS_POSITION_SCALE
 
@@ -76,8 +76,9 @@ class LoadedPolicy:
     the network it describes) and ``params`` its weights pytree; with ``params=None``, ``fn`` is
     a plain ``obs -> action`` function. A LoadedPolicy is a pytree (leaves: ``params``; static:
     ``fn`` and ``controller``), so it is passed to jitted programs as an ordinary argument and
-    every policy of one network shape runs in one compiled program. It is not hashable (two
-    policies of one network differ only in their weights): never a static jit argument.
+    every policy of one network shape runs in one compiled program. With weights it is not
+    hashable (two policies of one network differ only in their weights): never a static jit
+    argument.
     digest: the policy's identity, a SHA-256 of its weights, network and constants
     (``policy_digest``), recorded in every manifest; only the loader sets it
     (``with_digest``), so a policy built any other way has ''. network_config and meta
@@ -90,7 +91,13 @@ class LoadedPolicy:
     params: Any = None
     digest: str = dataclasses.field(default="", init=False)
 
-    __hash__ = None  # weights are data: never a static jit argument or a cache key
+    def __post_init__(self):
+        _register_pytree()
+
+    def __hash__(self) -> int:
+        if self.params is not None:  # weights are data: never a static argument or a cache key
+            raise TypeError("a LoadedPolicy with weights is not hashable (pass it as data)")
+        return id(self)  # a plain function policy: itself (one program per object)
 
     def __call__(self, obs):
         return self.fn(obs) if self.params is None else self.fn(self.params, obs)
@@ -110,7 +117,16 @@ def _unflatten_policy(aux, children) -> LoadedPolicy:
     return LoadedPolicy(fn, controller, params=children[0])
 
 
-jax.tree_util.register_pytree_node(LoadedPolicy, _flatten_policy, _unflatten_policy)
+_REGISTERED: list = []
+
+
+def _register_pytree() -> None:
+    """Make LoadedPolicy a JAX pytree (leaves: params; static: fn, controller), once."""
+    if not _REGISTERED:
+        import jax  # deferred: this module is imported by the CLIs before jax is needed
+
+        jax.tree_util.register_pytree_node(LoadedPolicy, _flatten_policy, _unflatten_policy)
+        _REGISTERED.append(True)
 
 
 def policy_digest(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
