@@ -17,9 +17,10 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxsat.experiment import controller_for, rta_params, run_keys
+from jaxsat.experiment import controller_for, run_keys
 from jaxsat.loop import ClosedLoop, horizon_steps
 from jaxsat.plants.registry import make_plant
+from jaxsat.rta.presets import rta_params
 from jaxsat.tasks.inspection import SUMMARY_METRICS, InspectionParams, run_batch
 from jaxsat.tasks.planners import PLANNER_NAMES, AssignPlanner, GreedyPlanner
 

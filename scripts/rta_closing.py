@@ -31,10 +31,11 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxsat
-    from jaxsat.experiment import _run_batch, controller_for, rta_params
+    from jaxsat.experiment import _run_batch, controller_for
     from jaxsat.loop import ClosedLoop, horizon_steps
     from jaxsat.plants.registry import make_plant
     from jaxsat.rta import RTAFilter
+    from jaxsat.rta.presets import rta_params
     from jaxsat.tasks.closing import closing_tasks
 
     pol = jaxsat.load_policy()

@@ -90,8 +90,8 @@ def test_rta_presets_are_factor_values():
 def test_robust_preset_is_fitted_to_the_run_plant():
     """The rare engine's robust filter is the sweep's: rta_params(plant, "robust") with the
     run's plant timing (latency, jitter), not the plant's timing factors overwritten."""
-    from jaxsat.experiment import rta_params
     from jaxsat.plants.registry import make_plant
+    from jaxsat.rta.presets import rta_params
     from jaxsat.sweep.plan import plan
 
     cfg = _cfg(rta="robust", plant="sim")

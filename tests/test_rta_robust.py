@@ -10,11 +10,12 @@ import pytest
 
 from jaxsat.constants import N_DEFAULT
 from jaxsat.dynamics.cw import cw_discretize
-from jaxsat.experiment import _run_batch, plant_timing, rta_params
+from jaxsat.experiment import _run_batch
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.registry import make_plant
 from jaxsat.rta import RTA_PRESETS, RTAFilter, RTAParams
+from jaxsat.rta.presets import plant_timing, rta_params
 from jaxsat.rta.robust import braking_rows, held_interval, predict
 from jaxsat.tasks.closing import CLOSING_NAMES, closing_tasks
 

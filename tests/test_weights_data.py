@@ -16,6 +16,7 @@ from jaxsat.experiment import run_scenario
 from jaxsat.loop import ClosedLoop, FunctionPolicy, as_policy
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.registry import make_plant
+from jaxsat.rta.presets import plant_timing
 from jaxsat.scenarios import experiment as paper_experiment
 from jaxsat.training.policy import LoadedPolicy
 
@@ -72,7 +73,7 @@ def test_robust_filter_fitted_to_the_plant_run(monkeypatch):
     monkeypatch.setattr(experiment, "_run_batch", capture)
     with pytest.raises(KeyboardInterrupt):
         run_scenario(sc, lambda o: o[..., :3] * 0, plant=sim)
-    period, latency, jitter = experiment.plant_timing(sim)
+    period, latency, jitter = plant_timing(sim)
     p = seen["rta"].params
     assert (float(p.dt), float(p.latency), float(p.jitter)) == (period, latency, jitter)
     assert latency > 0 or jitter > 0  # the scenario's own (cw) plant has neither

@@ -38,6 +38,7 @@ from jaxsat.constants import (
 from jaxsat.loop import ClosedLoop, Controller, LoopState, policy_input
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant
+from jaxsat.tasks.accumulate import step_path_length
 from jaxsat.validation import check_positive, check_vector
 
 __all__ = ["WaypointParams", "WaypointEnv", "EnvState"]
@@ -271,7 +272,7 @@ class WaypointEnv(Env):
             key=ls.key,
             acc=ls.acc,
             t=t,
-            distance=es.distance + jnp.linalg.norm(rel[:3] - prev[:3]),
+            distance=es.distance + step_path_length(si)[0].astype(dt),
             delta_v=es.delta_v + si.delta_v[0].astype(dt),
             peak_speed=jnp.maximum(es.peak_speed, speed),
             straight=es.straight,

@@ -34,6 +34,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
 from jaxsat.experiment import METRICS, controller_for
 from jaxsat.loop import ClosedLoop, as_policy
@@ -168,7 +169,7 @@ def _grad_step(spec: GradSpec, data: tuple, u):
 
 
 def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None) -> dict:
-    """Adam ascent from `restarts` random points, `steps` gradient runs each."""
+    """Adam ascent (optax) from `restarts` random points, `steps` gradient runs each."""
     from jaxsat.sweep.program import run_keys
 
     o = cfg.search_opts
@@ -185,8 +186,8 @@ def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None)
     keys = jnp.asarray(run_keys(cfg.level_seed(99), np.arange(restarts)))
     bounds = (jnp.asarray(x0), jnp.asarray(lo), jnp.asarray(hi))
     args = (as_policy(policy), controller, L0, J, *bounds, tau, weight, keys)
-    m1, m2 = np.zeros_like(u), np.zeros_like(u)
-    b1, b2, eps, lr = 0.9, 0.999, 1e-8, float(o["lr"])
+    opt = optax.adam(float(o["lr"]), b1=0.9, b2=0.999, eps=1e-8)  # elementwise: per restart
+    opt_state = opt.init(jnp.asarray(u))
     best_u, best_m = u.copy(), np.full(restarts, -np.inf)
     trace = []
     nonfinite = 0
@@ -200,10 +201,8 @@ def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None)
         best_m = np.where(better, sign * metric, best_m)
         best_u[better] = u[better]
         trace.append(float(sign * best_m.max()))
-        m1 = b1 * m1 + (1 - b1) * g
-        m2 = b2 * m2 + (1 - b2) * g * g
-        mh, vh = m1 / (1 - b1 ** (k + 1)), m2 / (1 - b2 ** (k + 1))
-        u = np.clip(u + lr * mh / (np.sqrt(vh) + eps), 0.0, 1.0)
+        step, opt_state = opt.update(jnp.asarray(-g), opt_state)  # ascent: minimise -metric
+        u = np.clip(u + np.asarray(step, np.float64), 0.0, 1.0)
         if log is not None and (k % 10 == 0 or k == steps - 1):
             log(f"search step {k + 1}/{steps}: worst {c.metric} so far {trace[-1]:.6g}")
     return {

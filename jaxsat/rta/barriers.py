@@ -147,7 +147,7 @@ class RTAParams:
         """The robust filter (docs/rta.md): latency-aware sampled-data rows over the held
         interval, the recoverable (braking) set as the collision safe set, margins for model
         error. Defaults: the SIM timing (latency 0.1 s, jitter 0.1 s) and the CW/J2 model-error
-        bound d_max = 5e-3 m/s^2; ``jaxsat.experiment.rta_params(plant, "robust")`` fills them in
+        bound d_max = 5e-3 m/s^2; ``jaxsat.rta.presets.rta_params(plant, "robust")`` fills them in
         from a plant (its timing and model-error bound)."""
         base = dict(
             robust_mode=True,

@@ -117,7 +117,7 @@ _CONFIGS = (
     (SafetyParams, "safety_"),
 )
 #: RTAParams fields that are not factors: the robust preset takes them from the run's plant
-#: (``jaxsat.experiment.rta_params``), and their names are the timing's factors
+#: (``jaxsat.rta.presets.rta_params``), and their names are the timing's factors
 _NOT_FACTORS = {RTAParams: ("latency", "jitter")}
 
 

@@ -123,8 +123,8 @@ def _plant(scen: Scenario, live: dict):
 def _filter(live: dict, plant, preset: str):
     """The run's filter: the preset (factor ``rta_preset``, else the sweep's) with the RTA
     factors' values; the robust preset is fitted to the run's plant (``rta_params``)."""
-    from jaxsat.experiment import rta_params
     from jaxsat.rta import RTAFilter
+    from jaxsat.rta.presets import rta_params
 
     kw = {
         FACTORS[k].attr: v

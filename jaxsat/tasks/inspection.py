@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxsat.loop import ClosedLoop
-from jaxsat.plants.base import pairwise_min
+from jaxsat.tasks.accumulate import init_metrics, metric_summary, update_metrics
 from jaxsat.tasks.inspection_geometry import InspectionParams, PlannerView, draw_geometry
 
 __all__ = ["InspectionParams", "run_batch", "summary", "SUMMARY_METRICS"]
@@ -174,15 +174,8 @@ def _init(loop: ClosedLoop, params: InspectionParams, start, key):
         "cover_t": jnp.full(P, jnp.inf, f),
         "done": jnp.zeros((), bool),
         "t_full": jnp.asarray(params.horizon, f),
-        "distance": zA,
-        "delta_v": zA,
+        "metrics": init_metrics(true0),
         "idle": zA,
-        "max_speed": jnp.zeros((), f),
-        "min_sep": pairwise_min(true0[:, :3]),
-        "min_chief": jnp.linalg.norm(true0[:, :3], axis=-1).min(),
-        "rta_active": zA,
-        "intervention": zA,
-        "agent_steps": zA,
         "decisions": jnp.zeros((), jnp.int32),
         "timeouts": jnp.zeros((), jnp.int32),
         "step": jnp.zeros((), jnp.int32),
@@ -198,6 +191,7 @@ def _tick(loop: ClosedLoop, params: InspectionParams, geo, c):
     f = si.true.dtype
     run = ~c["done"]
     run_f = run.astype(f)
+    A = si.true.shape[0]
     pos = si.true[:, :3]
     t2 = si.t.astype(f)
     d = jnp.linalg.norm(pos[:, None] - points[None].astype(f), axis=-1)  # (A, P)
@@ -212,7 +206,6 @@ def _tick(loop: ClosedLoop, params: InspectionParams, geo, c):
     timeout = has & ~reached & (wp_time >= params.waypoint_timeout - 1e-9) & run
     release = reached | timeout
     full = covered.all()
-    env = si.envelope
     nc = {
         **c,
         "ls": ls,
@@ -227,17 +220,8 @@ def _tick(loop: ClosedLoop, params: InspectionParams, geo, c):
         "cover_t": jnp.where(newly, t2, c["cover_t"]),
         "done": c["done"] | full | (t2 >= params.horizon - 1e-9),
         "t_full": jnp.where(run & full, t2, c["t_full"]),
-        "distance": c["distance"] + run_f * jnp.linalg.norm(pos - si.true_prev[:, :3], axis=-1),
-        "delta_v": c["delta_v"] + run_f * si.delta_v,
+        "metrics": update_metrics(c["metrics"], si, jnp.broadcast_to(run, (A,)), run),
         "idle": c["idle"] + run_f * jnp.where(has, 0.0, si.duration),
-        "max_speed": jnp.maximum(c["max_speed"], jnp.where(run, env.max_speed.max(), 0.0)),
-        "min_sep": jnp.where(run, jnp.minimum(c["min_sep"], env.min_sep), c["min_sep"]),
-        "min_chief": jnp.where(
-            run, jnp.minimum(c["min_chief"], env.min_chief.min()), c["min_chief"]
-        ),
-        "rta_active": c["rta_active"] + run_f * si.rta_active,
-        "intervention": c["intervention"] + run_f * si.intervention,
-        "agent_steps": c["agent_steps"] + run_f,
         "timeouts": c["timeouts"] + timeout.sum().astype(jnp.int32),
         "step": c["step"] + run.astype(jnp.int32),
     }
@@ -246,25 +230,18 @@ def _tick(loop: ClosedLoop, params: InspectionParams, geo, c):
 
 def summary(c) -> dict:
     """Per-run metrics of a finished carry (SUMMARY_METRICS plus per-agent / per-point)."""
-    steps = jnp.maximum(c["agent_steps"].sum(), 1.0)
-    A = c["distance"].shape[0]
+    A = c["idle"].shape[0]
     owned = (c["owner"][None, :] == jnp.arange(A)[:, None]).sum(axis=1)
+    m = metric_summary(c["metrics"])
+    del m["max_speed_tick"]
     return {
         "coverage": c["covered"].mean(),
         "coverage_time_s": c["t_full"],
-        "distance_m": c["distance"].sum(),
-        "delta_v": c["delta_v"].sum(),
-        "min_separation_m": c["min_sep"],
-        "min_chief_distance_m": c["min_chief"],
-        "max_speed": c["max_speed"],
-        "rta_active_fraction": c["rta_active"].sum() / steps,
-        "mean_intervention": c["intervention"].sum() / steps,
+        **m,
         "idle_time_s": c["idle"].mean(),
         "decisions": c["decisions"],
         "timeouts": c["timeouts"],
         "per_agent_targets": owned,
-        "per_agent_distance_m": c["distance"],
-        "per_agent_delta_v": c["delta_v"],
         "per_agent_idle_s": c["idle"],
         "point_owner": c["owner"],
         "point_time_s": c["cover_t"],

@@ -22,9 +22,9 @@ import numpy as np
 from flax import struct
 
 from jaxsat.loop import ClosedLoop, tree_where
-from jaxsat.plants.base import pairwise_min
+from jaxsat.tasks.accumulate import init_metrics, metric_summary, update_metrics
 
-__all__ = ["WaypointTask", "task_from_arrays", "run_batch", "run_runs", "run_task", "pairwise_min"]
+__all__ = ["WaypointTask", "task_from_arrays", "run_batch", "run_runs", "run_task"]
 
 
 @struct.dataclass
@@ -66,15 +66,7 @@ def _init(loop: ClosedLoop, task: WaypointTask, key):
         "running": jnp.ones(A, bool),
         "targets": jnp.zeros(A, jnp.int32),
         "finish": zA,
-        "distance": zA,
-        "delta_v": zA,
-        "max_speed": jnp.zeros((), f),
-        "max_speed_tick": jnp.zeros((), f),
-        "min_sep": pairwise_min(true0[:, :3]),
-        "min_chief": jnp.linalg.norm(true0[:, :3], axis=-1).min(),
-        "rta_active": zA,
-        "intervention": zA,
-        "agent_steps": zA,
+        "metrics": init_metrics(true0),
         "step": jnp.zeros((), jnp.int32),
     }
 
@@ -86,7 +78,6 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
     wp = task.waypoints[jnp.arange(A), jnp.minimum(c["idx"], n_wp - 1)]
     ls, si = loop.step(c["ls"], loop.act(c["ls"], wp))
     f = si.true.dtype
-    run_f = running.astype(f)
     err = jnp.linalg.norm(si.meas[:, :3] - wp, axis=-1)
     reached = running & (err < task.acceptance)
     wp_time = c["wp_time"] + si.duration
@@ -95,7 +86,6 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
     idx = c["idx"] + advance.astype(jnp.int32)
     finished_now = running & (idx >= n_wp)
     t2 = si.t.astype(f)
-    env = si.envelope  # extremes over the plant's substeps, tick ends included
     nc = {
         "ls": ls,
         "idx": idx,
@@ -103,19 +93,7 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
         "running": running & ~finished_now,
         "targets": c["targets"] + reached.astype(jnp.int32),
         "finish": jnp.where(finished_now, t2, c["finish"]),
-        "distance": c["distance"]
-        + run_f * jnp.linalg.norm(si.true[:, :3] - si.true_prev[:, :3], axis=-1),
-        "delta_v": c["delta_v"] + run_f * si.delta_v,
-        "max_speed": jnp.maximum(c["max_speed"], jnp.max(jnp.where(running, env.max_speed, 0))),
-        "max_speed_tick": jnp.maximum(
-            c["max_speed_tick"],
-            jnp.max(jnp.where(running, jnp.linalg.norm(si.true[:, 3:], axis=-1), 0)),
-        ),
-        "min_sep": jnp.minimum(c["min_sep"], env.min_sep),
-        "min_chief": jnp.minimum(c["min_chief"], env.min_chief.min()),
-        "rta_active": c["rta_active"] + run_f * si.rta_active,
-        "intervention": c["intervention"] + run_f * si.intervention,
-        "agent_steps": c["agent_steps"] + run_f,
+        "metrics": update_metrics(c["metrics"], si, running),
         "step": c["step"] + 1,
     }
     out = None
@@ -137,22 +115,12 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
 
 
 def _summary(c):
-    steps = jnp.maximum(c["agent_steps"].sum(), 1.0)
     return {
         "targets_reached": c["targets"].sum(),
         "time_s": c["finish"].max(),
-        "distance_m": c["distance"].sum(),
-        "delta_v": c["delta_v"].sum(),
-        "min_separation_m": c["min_sep"],
-        "min_chief_distance_m": c["min_chief"],
-        "max_speed": c["max_speed"],
-        "max_speed_tick": c["max_speed_tick"],
-        "rta_active_fraction": c["rta_active"].sum() / steps,
-        "mean_intervention": c["intervention"].sum() / steps,
+        **metric_summary(c["metrics"]),
         "per_agent_targets": c["targets"],
         "per_agent_time_s": c["finish"],
-        "per_agent_distance_m": c["distance"],
-        "per_agent_delta_v": c["delta_v"],
     }
 
 
@@ -181,7 +149,7 @@ def _trajectory_buffer(c, num_steps: int) -> dict:
     plant's dtype, as the loop computes them (built from the carry, so the tick is traced
     once; ``run_batch`` checks the records against it while tracing)."""
     R, A = c["running"].shape
-    f = c["distance"].dtype
+    f = c["finish"].dtype
 
     def z(*shape, dtype=f):
         return jnp.zeros((R, num_steps, *shape), dtype)

@@ -8,7 +8,7 @@ Training plant, inside out:
    noise);
 2. a ``NoisyPlant`` when the config asks for training-time observation/process noise;
 3. with ``rta`` on, ``SafeWaypointEnv``: the RTA filter preset (the robust one fitted by
-   ``jaxsat.experiment.rta_params`` to the plant's timing, or with ``rta_fit = "sim"`` to the
+   ``jaxsat.rta.presets.rta_params`` to the plant's timing, or with ``rta_fit = "sim"`` to the
    SIM plant's latency and jitter, where it is evaluated) between the policy and the plant,
    ``rta_obstacles`` other deputies on random crossing paths and the intervention penalty
    ``rta_penalty``.
@@ -44,9 +44,9 @@ def training_plant(config, env_params):
 
 def _safe_env(config, env_params, plant):
     from jaxsat.envs import ObstacleParams, SafeWaypointEnv
-    from jaxsat.experiment import rta_params
     from jaxsat.plants.registry import SIM_TIMING
     from jaxsat.rta import RTAFilter
+    from jaxsat.rta.presets import rta_params
 
     fit = {}
     if config.rta_fit == "sim":
