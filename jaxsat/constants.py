@@ -24,6 +24,9 @@ __all__ = [
     "MAX_HILL_RANGE",
     "V_C",
     "A_C",
+    "ACCEPTANCE_RADIUS",
+    "WAYPOINT_TIMEOUT",
+    "POSITION_BOUND",
 ]
 
 # --- Earth (EGM96) ---------------------------------------------------------------------------
@@ -51,3 +54,8 @@ MAX_HILL_RANGE = 1.0e5
 R_C = 50.0  #: m, collision radius
 V_C = 3.0  #: m/s, speed limit
 A_C = 1.732  #: m/s^2, acceleration limit
+
+# --- waypoint tasks (SPEC sections 4 and 6) -----------------------------------------------------
+ACCEPTANCE_RADIUS = 15.0  #: m, a waypoint counts as reached within this distance
+WAYPOINT_TIMEOUT = 500.0  #: s, a waypoint task (and a training episode) ends after this long
+POSITION_BOUND = 1500.0  #: m, the box every start and goal lies in (training: out of bounds)

@@ -26,7 +26,14 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.constants import DT, MAX_HILL_RANGE, R_C
+from jaxsat.constants import (
+    ACCEPTANCE_RADIUS,
+    DT,
+    MAX_HILL_RANGE,
+    POSITION_BOUND,
+    R_C,
+    WAYPOINT_TIMEOUT,
+)
 from jaxsat.loop import MAX_STEPS
 from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
@@ -101,9 +108,9 @@ class Scenario:
     agents: tuple[AgentSpec, ...]
     plant: str = "cw"
     rta: bool = False
-    acceptance_radius: float = 15.0  # m
-    waypoint_timeout: float = 500.0  # s per waypoint task
-    position_bound: float = 1500.0  # m: every start and waypoint within this box
+    acceptance_radius: float = ACCEPTANCE_RADIUS  # m
+    waypoint_timeout: float = WAYPOINT_TIMEOUT  # s per waypoint task
+    position_bound: float = POSITION_BOUND  # m: every start and waypoint within this box
     keep_out_radius: float = R_C  # m: the RTA's r_c (unless rta_config sets it); start check
     #: ``[rta_params]`` of a file: ((RTAParams field or "preset", value), ...), sorted
     rta_config: tuple = ()

@@ -34,6 +34,8 @@ from jaxsat.constants import (
     MAX_HILL_RANGE,
     N_DEFAULT,
     OBS_POSITION_SCALE,
+    POSITION_BOUND,
+    WAYPOINT_TIMEOUT,
 )
 from jaxsat.loop import ClosedLoop, Controller, LoopState, policy_input
 from jaxsat.plants.base import Plant
@@ -62,8 +64,8 @@ class WaypointParams:
     step_cost: float = 0.0  # per-step cost (alternative remedy for the parking trap)
     fuel_cost: float = 0.0  # s/m, weight of the step's delta-v |u|/m dt (addition; 0: none)
     success_radius: float = 10.0  # m (15 m in the LINCS experiments)
-    max_time: float = 500.0  # s, truncation
-    position_bound: float = 1500.0  # m, out of bounds if any |dr_k| exceeds it
+    max_time: float = WAYPOINT_TIMEOUT  # s, truncation
+    position_bound: float = POSITION_BOUND  # m, out of bounds if any |dr_k| exceeds it
     start_scale: tuple[float, float, float] = (1.17, 2.5, 1.0)
     sample_half_width: float = 240.0  # m: x, y ~ U([-w, w]^3), dr = start_scale * x
     obs_position_scale: float = OBS_POSITION_SCALE  # m

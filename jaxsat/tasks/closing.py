@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxsat.constants import ACCEPTANCE_RADIUS, WAYPOINT_TIMEOUT
 from jaxsat.tasks.waypoints import WaypointTask, task_from_arrays
 
 __all__ = ["CLOSING_NAMES", "closing_tasks"]
@@ -38,7 +39,10 @@ def _task(starts, dirs, speed, beyond, timeout, acceptance):
 
 
 def closing_tasks(
-    gap: float = 61.0, speed: float = 3.0, timeout: float = 500.0, acceptance: float = 15.0
+    gap: float = 61.0,
+    speed: float = 3.0,
+    timeout: float = WAYPOINT_TIMEOUT,
+    acceptance: float = ACCEPTANCE_RADIUS,
 ) -> dict[str, WaypointTask]:
     """The closing-start tasks (module docstring) -> {name: WaypointTask} (float64 leaves)."""
     out = {}

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxsat.constants import ACCEPTANCE_RADIUS, WAYPOINT_TIMEOUT
 from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
 
@@ -47,8 +48,8 @@ class InspectionParams:
     semi_axis_y: float = 300.0
     semi_axis_z: float = 200.0
     start_scale: float = 1.3
-    acceptance: float = 15.0
-    waypoint_timeout: float = 500.0
+    acceptance: float = ACCEPTANCE_RADIUS
+    waypoint_timeout: float = WAYPOINT_TIMEOUT
     horizon: float = 4000.0
     neighbours: int = 4
     geometry_spread: float = 0.0
