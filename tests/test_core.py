@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxsat.dynamics.quadrotor import SafetyParams
+from jaxsat.dynamics.lab_safety import SafetyParams
 from jaxsat.loop import ClosedLoop, Controller, tree_where
 from jaxsat.plants import CPSPlant, CWPlant, J2Plant, Timing
 from jaxsat.plants.registry import PLANT_NAMES, SIM_TIMING, make_plant

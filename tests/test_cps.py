@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from jaxsat.dynamics.lab_safety import SafetyParams
 from jaxsat.dynamics.quadrotor import (
     GustParams,
     LabFrame,
     MocapParams,
     QuadParams,
-    SafetyParams,
     hermite_reference,
     lab_to_space,
     ou_step,

@@ -65,3 +65,53 @@ def test_patch_brax_ppo_replicates_on_pmap_axis_and_restores_jax():
     assert weak.weak_type and not x.weak_type
     assert x.shape == (len(devices),) and x.sharding.spec == jax.sharding.PartitionSpec("i")
     assert vars(jax).get("device_put_replicated") is before
+
+
+def _module_graph():
+    grimp = pytest.importorskip("grimp")
+    return grimp.build_graph("jaxsat", include_external_packages=False)
+
+
+def test_no_import_cycle():
+    """The module graph, function-local imports included, has no cycle: so no import inside
+    a function dodges one (the layer contract itself is `lint-imports`, in CI)."""
+    g = _module_graph()
+    modules = sorted(m for m in g.modules if m != "jaxsat")  # the package facade imports down
+    edges = {
+        m: {i for i in g.find_modules_directly_imported_by(m) if i != "jaxsat"} for m in modules
+    }
+    index, low, stack, on, cycles = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in edges.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1 or v in edges.get(v, ()):
+                cycles.append(sorted(comp))
+
+    for m in modules:
+        if m not in index:
+            visit(m)
+    assert not cycles, f"import cycles: {cycles}"
+
+
+def test_nothing_inside_jaxsat_imports_the_package_facade():
+    """`jaxsat/__init__.py` re-exports for users; jaxsat's own modules import the module that
+    defines a name, so the facade sits above every layer."""
+    g = _module_graph()
+    users = sorted(m for m in g.modules if "jaxsat" in g.find_modules_directly_imported_by(m))
+    assert users == [], users

@@ -3,12 +3,38 @@ the walls and quad-quad distance, per-axis acceleration limit), as pure function
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import jax.numpy as jnp
 
-if TYPE_CHECKING:
-    from jaxsat.dynamics.quadrotor import SafetyParams
+from jaxsat.params import config
+from jaxsat.validation import check_positive
+
+__all__ = ["SafetyParams", "braking_speed", "lab_safety_filter"]
+
+
+@config(static=("enabled",))
+class SafetyParams:
+    """Lab safety filter (acts on the commanded lab acceleration). Data: every number."""
+
+    wall_margin: float = 0.3  # m, filter boundary inside the lab walls
+    separation: float = 0.4  # m, minimum quad-quad centre distance (physical)
+    separation_margin: float = 0.2  # m, filter keeps separation + this
+    accel_axis_max: float = 2.0  # m/s^2, per-axis acceleration limit
+    brake_accel: float = 1.0  # m/s^2, deceleration budget of the braking curves
+    response_time: float = 0.2  # s, time constant of the braking-curve velocity loop
+    reaction_time: float = 0.3  # s, dead time budgeted in the braking curve (lags, loop)
+    enabled: bool = True
+
+    def __post_init__(self):
+        o = "SafetyParams"
+        for f in ("wall_margin", "separation", "accel_axis_max", "brake_accel", "response_time"):
+            check_positive(o, f, getattr(self, f))
+        check_positive(o, "reaction_time", self.reaction_time, allow_zero=True)
+        check_positive(o, "separation_margin", self.separation_margin, allow_zero=True)
+        if self.brake_accel > self.accel_axis_max:
+            raise ValueError(
+                f"SafetyParams.brake_accel must be in (0, accel_axis_max = {self.accel_axis_max}]"
+                f" m/s^2, got {self.brake_accel!r}"
+            )
 
 
 def braking_speed(gap, brake_accel, reaction_time):

@@ -38,7 +38,6 @@ __all__ = [
     "QuadParams",
     "GustParams",
     "MocapParams",
-    "SafetyParams",
     "space_to_lab",
     "lab_to_space",
     "quad_discretize",
@@ -49,8 +48,6 @@ __all__ = [
     "ou_step",
     "mocap_push",
     "mocap_estimate",
-    "lab_safety_filter",
-    "braking_speed",
 ]
 
 G0 = 9.80665  # m/s^2, standard gravity (sets the tilt-limited horizontal acceleration)
@@ -193,32 +190,6 @@ class MocapParams:
         check_range(
             o, "feedback_vel_window", self.feedback_vel_window, 0.0, 5.0, closed=(False, True)
         )
-
-
-@config(static=("enabled",))
-class SafetyParams:
-    """Lab safety filter (acts on the commanded lab acceleration). Data: every number."""
-
-    wall_margin: float = 0.3  # m, filter boundary inside the lab walls
-    separation: float = 0.4  # m, minimum quad-quad centre distance (physical)
-    separation_margin: float = 0.2  # m, filter keeps separation + this
-    accel_axis_max: float = 2.0  # m/s^2, per-axis acceleration limit
-    brake_accel: float = 1.0  # m/s^2, deceleration budget of the braking curves
-    response_time: float = 0.2  # s, time constant of the braking-curve velocity loop
-    reaction_time: float = 0.3  # s, dead time budgeted in the braking curve (lags, loop)
-    enabled: bool = True
-
-    def __post_init__(self):
-        o = "SafetyParams"
-        for f in ("wall_margin", "separation", "accel_axis_max", "brake_accel", "response_time"):
-            check_positive(o, f, getattr(self, f))
-        check_positive(o, "reaction_time", self.reaction_time, allow_zero=True)
-        check_positive(o, "separation_margin", self.separation_margin, allow_zero=True)
-        if self.brake_accel > self.accel_axis_max:
-            raise ValueError(
-                f"SafetyParams.brake_accel must be in (0, accel_axis_max = {self.accel_axis_max}]"
-                f" m/s^2, got {self.brake_accel!r}"
-            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -365,4 +336,3 @@ def mocap_estimate(buf, delay: int, window: int, h):
 
 
 # the lab safety filter lives in its own module; re-exported here
-from jaxsat.dynamics.lab_safety import braking_speed, lab_safety_filter  # noqa: E402,F401

@@ -28,15 +28,14 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxsat.dynamics.lab_safety import SafetyParams, lab_safety_filter
 from jaxsat.dynamics.quadrotor import (
     GustParams,
     LabFrame,
     MocapParams,
     QuadParams,
-    SafetyParams,
     clip_acceleration,
     hermite_reference,
-    lab_safety_filter,
     lab_to_space,
     mocap_estimate,
     mocap_push,

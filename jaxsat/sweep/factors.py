@@ -17,7 +17,8 @@ import dataclasses
 
 import jax
 
-from jaxsat.dynamics.quadrotor import GustParams, MocapParams, QuadParams, SafetyParams
+from jaxsat.dynamics.lab_safety import SafetyParams
+from jaxsat.dynamics.quadrotor import GustParams, MocapParams, QuadParams
 from jaxsat.params import data_fields
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.j2 import ChiefOrbit, J2Plant
