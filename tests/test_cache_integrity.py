@@ -4,11 +4,15 @@ to their name and bytes, and a swapped, forged or unsealed entry is compiled aga
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 from jaxsat import compile_cache
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "jaxsat" / "policies"
 
 # Three programs of one signature that differ only in a constant (a closure's value): swapping
 # their entries is exactly the case where a loaded executable would give another's numbers.
@@ -16,6 +20,9 @@ PROG = """
 import sys
 import jax
 from jaxsat import compile_cache
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "jaxsat" / "policies"
 compile_cache.configure()
 k = float(sys.argv[1])
 f = jax.jit(lambda x: x * k + 1.0)
@@ -79,3 +86,42 @@ def test_verify_and_seal_in_process(tmp_path, monkeypatch):
     (folder / "gone-cache.seal").write_text("0")
     compile_cache.verify_entries(folder)
     assert not (folder / "gone-cache.seal").exists()  # a seal without its entry is removed
+
+
+def _evaluate(args, root: Path, cfg: Path, out: Path, pythonpath: Path | None = None) -> bytes:
+    env = {**os.environ, compile_cache.ENV_VAR: str(root), "XDG_CONFIG_HOME": str(cfg)}
+    if pythonpath is not None:
+        env["PYTHONPATH"] = str(pythonpath)
+    cmd = [sys.executable, "-m", "jaxsat.cli.evaluate", "run", "--experiments", "exp1"]
+    cmd += ["--plants", "cw", "--out", str(out), *args]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=out.parent)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return (out / "results.json").read_bytes()
+
+
+def test_cached_runs_equal_uncached_after_a_policy_or_source_change(tmp_path):
+    """A changed policy file under the same path and an edited jaxsat module: the cached run
+    gives byte for byte the results of --no-cache (and not the results from before)."""
+    root, cfg = tmp_path / "xla", tmp_path / "cfg"
+    pol = tmp_path / "policy"
+    shutil.copytree(SHIPPED / "ll_ppo", pol)
+    before = _evaluate(["--policy", str(pol)], root, cfg, tmp_path / "o1")
+
+    for f in ("params.npz", "policy.json"):  # another policy's weights under the same path
+        shutil.copy(SHIPPED / "ll_ppo_rta" / f, pol / f)
+    cached = _evaluate(["--policy", str(pol)], root, cfg, tmp_path / "o2")
+    fresh = _evaluate(["--policy", str(pol), "--no-cache"], root, cfg, tmp_path / "o3")
+    assert cached == fresh and cached != before
+
+    # an edited module: the CW plant's envelope sampled 4 times per tick instead of 10
+    src = tmp_path / "src"
+    shutil.copytree(ROOT / "jaxsat", src / "jaxsat", ignore=shutil.ignore_patterns("__pycache__"))
+    cw = src / "jaxsat" / "plants" / "cw.py"
+    text = cw.read_text()
+    assert "ENVELOPE_SAMPLES = 10" in text
+    cw.write_text(text.replace("ENVELOPE_SAMPLES = 10", "ENVELOPE_SAMPLES = 4"))
+    edited = _evaluate(["--policy", str(pol)], root, cfg, tmp_path / "o4", pythonpath=src)
+    edited_fresh = _evaluate(
+        ["--policy", str(pol), "--no-cache"], root, cfg, tmp_path / "o5", pythonpath=src
+    )
+    assert edited == edited_fresh and edited != cached
