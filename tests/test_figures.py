@@ -109,3 +109,47 @@ def test_figure_queue_draws_in_order_off_the_main_thread_and_raises(monkeypatch)
             q.submit(None, None, "bad", title="t")
             q.submit(None, None, "after", title="t")
     assert calls[3][0] == "bad"
+
+
+def test_figure_of_some_runs_names_them_and_reports_the_table():
+    """8 of 16 runs drawn: the title says so and names the RTA preset; the summary box gives
+    the min and max over all 16 runs (the table's), not over the drawn ones."""
+    res, sc = _fake(R=3)
+    table = {k: np.concatenate([res[k], np.full(13, 9.5)]) for k in METRICS}
+    table["time_s"][7] = 123.25  # a run that is not drawn sets the maximum
+    fig = figure_run(res, sc, title="t", table=table, rta_label="robust")
+    title = fig._suptitle.get_text()
+    assert "3 of 16 runs drawn" in title and "RTA preset 'robust'" in title
+    box = "\n".join(t.get_text() for ax in fig.get_axes() for t in ax.texts)
+    assert "over all 16 runs" in box
+    (line,) = [ln for ln in box.splitlines() if ln.startswith("time_s")]
+    assert line.rstrip().endswith("123.25]")
+    assert f"{res['time_s'][0]:.2f}" in line  # run 0 is the drawn run 0
+
+
+def _ticks_in_view(axis, lo, hi):
+    return [v for v in axis.get_majorticklocs() if lo - 1e-9 <= v <= hi + 1e-9]
+
+
+def test_a_short_3d_axis_gets_few_tick_labels():
+    """Two deputies in one plane (z spans 80 m of 600): the equal-aspect 3-D box has a short z
+    axis; its tick labels are spaced by its length (they piled up on each other)."""
+    res, _ = _fake(A=2, R=2)
+    res["trajectory"]["true"][..., 2] = np.linspace(-40.0, 40.0, 60)[None, :, None]
+    agents = [
+        {"start": [-200.0, 0.0, 0.0], "waypoints": [[300.0, 0.0, 0.0]], "emulated": False},
+        {"start": [0.0, -200.0, 0.0], "waypoints": [[0.0, 300.0, 0.0]], "emulated": False},
+    ]
+    sc = Scenario.from_dict({"name": "flat", "plant": "cw", "rta": True, "agents": agents})
+    fig = figure_run(res, sc, title="t")
+    fig.canvas.draw()
+    (ax,) = [a for a in fig.get_axes() if hasattr(a, "zaxis")]
+    box = np.asarray(ax.get_box_aspect())
+    for axis, (lo, hi), length in zip(
+        (ax.xaxis, ax.yaxis, ax.zaxis),
+        (ax.get_xlim(), ax.get_ylim(), ax.get_zlim()),
+        box / box.max(),
+        strict=True,
+    ):
+        assert len(_ticks_in_view(axis, lo, hi)) <= max(2, round(5 * length)) + 1
+    assert len(_ticks_in_view(ax.zaxis, *ax.get_zlim())) <= 3

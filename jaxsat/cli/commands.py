@@ -199,6 +199,8 @@ def cmd_scenario(args) -> int:
                     t,
                     title=f"{sc.name} ({sc.plant} plant)",
                     rta=rta if rta is not None else make_filter(sc, plant=plant),
+                    table=raw,
+                    rta_label=args.rta or sc.rta_settings()[0],
                 )
             )
     if args.json:

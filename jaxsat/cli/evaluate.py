@@ -160,7 +160,9 @@ def cmd_run(args) -> int:
                     out / "figures" / f"{e}_{p}.png",
                     title=f"{e.upper()} on the {p.upper()} plant "
                     f"({'RTA on' if sc.rta else 'RTA off'})",
-                    rta=rta if rta is not None else make_filter(sc),
+                    rta=rta if rta is not None else make_filter(sc, plant=plant),
+                    table=res,
+                    rta_label=args.rta or sc.rta_settings()[0],
                 )
             m = results[e][p]
             progress(

@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from jaxsat.constants import F_C, R_C, V_C  # noqa: E402
 from jaxsat.experiment import METRICS  # noqa: E402
@@ -59,6 +60,18 @@ def _legend_outside(ax, **kw):
             fontsize=kw.pop("fontsize", 8),
             **kw,
         )
+
+
+#: tick labels along the longest axis of a 3-D panel (others get fewer, by their length)
+TICKS_3D = 5
+
+
+def thin_3d_ticks(ax, box) -> None:
+    """Tick counts of a 3-D panel proportional to its box's axis lengths `box` (3,) (as set
+    by ``set_box_aspect``): a short axis of an equal-aspect box gets 2-3 labels, not a pile."""
+    box = np.asarray(box, np.float64)
+    for axis, length in zip((ax.xaxis, ax.yaxis, ax.zaxis), box / box.max(), strict=True):
+        axis.set_major_locator(MaxNLocator(nbins=max(1, round(TICKS_3D * length))))
 
 
 def _style(ax, xlabel, ylabel, title, *, log=False):
@@ -138,15 +151,31 @@ class FigureQueue:
         return False
 
 
-def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=None, rta=None):
+def figure_run(
+    result: dict,
+    scenario,
+    *,
+    title: str,
+    r_c=None,
+    v_c=None,
+    f_c=None,
+    rta=None,
+    table: dict | None = None,
+    rta_label: str | None = None,
+):
     """The 3x3 panel matplotlib Figure of every run (module docstring).
 
     r_c, v_c, f_c default to the RTA filter's (``rta.params``), else the scenario's RTA
-    parameters, else jaxsat.constants' R_C, V_C, F_C (50 m, 3 m/s, 1 N)."""
+    parameters, else jaxsat.constants' R_C, V_C, F_C (50 m, 3 m/s, 1 N). table: the result
+    of every run of the table (``run_scenario``) when only some of them are drawn: the title
+    says how many of how many, and the summary box gives the table's min and max over all of
+    them. rta_label: the RTA preset's name, shown in the title."""
     r_c, v_c, f_c = _rta_limits(scenario, rta, r_c, v_c, f_c)
     ref = "" if scenario.rta else " (RTA off: reference)"
     traj = result["trajectory"]
     R = int(np.asarray(traj["t"]).shape[0])
+    table = result if table is None else table
+    N = int(np.asarray(table[METRICS[0]]).size)
     runs = [_until_done(traj, r) for r in range(R)]
     A = runs[0]["true"].shape[1]
     arr = scenario.arrays()
@@ -154,7 +183,10 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
     pairs = [(i, j) for i in range(A) for j in range(i + 1, A)]
     pcolors = pair_colors(len(pairs))
     fig = plt.figure(figsize=(21, 15), constrained_layout=True)
-    shown = f"{R} Monte Carlo run{'s' if R > 1 else ''}" + (", run 0 bold" if R > 1 else "")
+    shown = f"{R} Monte Carlo run{'s' if R > 1 else ''}" if N == R else f"{R} of {N} runs drawn"
+    shown += ", run 0 bold" if R > 1 else ""
+    if scenario.rta and rta_label:
+        shown += f"; RTA preset {rta_label!r}"
     fig.suptitle(f"{title} ({shown})", fontsize=15)
     gs = fig.add_gridspec(3, 3)
 
@@ -188,6 +220,7 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
     lo, hi = allp.min(0), allp.max(0)
     span = np.maximum(hi - lo, 1.0)
     ax.set_box_aspect(tuple(span))  # equal scale on x, y and z
+    thin_3d_ticks(ax, span)
     ax.set_xlabel("x m")
     ax.set_ylabel("y m")
     ax.set_zlabel("z m")
@@ -356,7 +389,7 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
     ax.axis("off")
     lines = []
     for k in METRICS:
-        v = np.asarray(result[k], np.float64)
+        v = np.asarray(table[k], np.float64)
         v0 = float(v[0])
         txt = f"{v0:.2f}" if np.isfinite(v0) else ("n/a" if v0 == np.inf else "nan")
         if v.size > 1:
@@ -364,6 +397,6 @@ def figure_run(result: dict, scenario, *, title: str, r_c=None, v_c=None, f_c=No
             rng = f"[{f.min():.2f}, {f.max():.2f}]" if f.size else "-"
             txt += f"  {rng}"
         lines.append(f"{k:<22} {txt}")
-    head = "run 0" + (f"   [min, max over {v.size} runs]" if v.size > 1 else "")
+    head = "run 0" + (f"   [min, max over all {v.size} runs]" if v.size > 1 else "")
     ax.text(0.0, 1.0, head + "\n" + "\n".join(lines), va="top", family="monospace", fontsize=11)
     return fig

@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxsat.constants import R_C  # noqa: E402
-from jaxsat.report.figures import agent_colors  # noqa: E402
+from jaxsat.report.figures import agent_colors, thin_3d_ticks  # noqa: E402
 
 __all__ = ["plot_inspection", "plot_coverage_compare", "coverage_curve"]
 
@@ -79,6 +79,7 @@ def plot_inspection(result: dict, path, *, title: str, r_c: float = R_C, dpi: in
     lim = np.abs(np.concatenate([pts, true[0, s, :, :3].reshape(-1, 3)])).max() * 1.05
     ax.set_xlim(-lim, lim), ax.set_ylim(-lim, lim), ax.set_zlim(-lim, lim)
     ax.set_box_aspect((1, 1, 1))
+    thin_3d_ticks(ax, (1, 1, 1))
     ax.set_xlabel("x (radial) m"), ax.set_ylabel("y (along-track) m"), ax.set_zlabel("z m")
     ax.set_title("run 0: points in the colour of their inspector")
     ax.legend(loc="upper left", fontsize=7)
