@@ -263,11 +263,34 @@ def test_results_directory_resumes_and_refuses_another_config(tmp_path):
 
 
 def test_figures(tmp_path, ce_result, search_result):
-    from jaxsat.rare.figure import rare_figure
+    """What the figures draw: units on both axes, a legend entry for the samples, the level
+    thresholds and the densities, the estimate in the title, the engine's warning on the
+    figure; the search figure is the worst case's run."""
+    import dataclasses
 
-    assert rare_figure(ce_result, tmp_path / "ce.png").stat().st_size > 10_000
-    p = rare_figure(search_result, tmp_path / "search.png", pd_policy)
-    assert p.stat().st_size > 10_000
+    from jaxsat.rare.figure import rare_figure, rare_level_figure, rare_search_figure
+
+    fig = rare_level_figure(ce_result)
+    (ax, ax2) = fig.get_axes()
+    assert ax.get_xlabel().startswith("start_offset_x (") and ax.get_xlabel().endswith(", m)")
+    assert "distance_m margin past" in ax.get_ylabel() and ", m (>= 0: event)" in ax.get_ylabel()
+    labels = ax.get_legend().get_texts()
+    names = [t.get_text() for t in labels]
+    assert "ce level thresholds" in names and "event boundary (score 0)" in names
+    assert sum("sampling density" in n for n in names) == len(ce_result.stages)
+    assert sum(n.endswith(": runs") for n in names) == len(ce_result.stages)
+    final = [ln for ln in ax.get_lines() if ln.get_label() == f"{ce_result.stages[-1].name}: runs"]
+    assert final and final[0].get_alpha() >= 0.8  # the final level is not faint
+    assert f"{ce_result.summary['p']:.3g}" in ax.get_title()
+    assert not any("warning" in t.get_text() for t in fig.texts)
+    warned = dataclasses.replace(
+        ce_result, summary={**ce_result.summary, "warning": "unreliable x"}
+    )
+    assert any(t.get_text() == "warning: unreliable x" for t in rare_level_figure(warned).texts)
+    assert rare_figure(ce_result, tmp_path / "ce.png").is_file()
+    sfig = rare_search_figure(search_result, pd_policy)
+    assert "worst case of" in sfig._suptitle.get_text()
+    assert rare_figure(search_result, tmp_path / "search.png", pd_policy).is_file()
 
 
 @pytest.fixture(scope="module")
