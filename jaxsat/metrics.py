@@ -28,6 +28,7 @@ __all__ = [
     "UNITS",
     "format_cell",
     "format_run_counts",
+    "metric_label",
     "nonfinite_report",
     "not_applicable",
     "summarize",
@@ -46,6 +47,13 @@ UNITS = {
     "rta_active_fraction": "",
     "mean_intervention": "N",
 }
+
+
+def metric_label(m: str) -> str:
+    """Metric name with its unit, e.g. 'time_s [s]'."""
+    u = UNITS.get(m, "")
+    return f"{m} [{u}]" if u else m
+
 
 #: Metrics that do not exist for some scenarios: name -> minimum number of agents.
 NOT_APPLICABLE = {"min_separation_m": 2}

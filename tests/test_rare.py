@@ -272,8 +272,8 @@ def test_figures(tmp_path, ce_result, search_result):
 
     fig = rare_level_figure(ce_result)
     (ax, ax2) = fig.get_axes()
-    assert ax.get_xlabel().startswith("start_offset_x (") and ax.get_xlabel().endswith(", m)")
-    assert "distance_m margin past" in ax.get_ylabel() and ", m (>= 0: event)" in ax.get_ylabel()
+    assert ax.get_xlabel() == "start_offset_x [m]"
+    assert "distance_m margin past" in ax.get_ylabel() and "[m] (>= 0: event)" in ax.get_ylabel()
     labels = ax.get_legend().get_texts()
     names = [t.get_text() for t in labels]
     assert "ce level thresholds" in names and "event boundary (score 0)" in names

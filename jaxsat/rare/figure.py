@@ -14,7 +14,7 @@ from jaxsat.experiment import run_scenario
 from jaxsat.metrics import UNITS
 from jaxsat.rare.engine import RareResult
 from jaxsat.report.figures import figure_run, plt
-from jaxsat.sweep.factors import FACTORS
+from jaxsat.sweep.factors import factor_label
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.program import run_keys
 
@@ -41,11 +41,6 @@ def _ellipse(p, mu, sd, k=2.0, n=200):
     """Points of the latent ellipse mu +- k sd mapped to the factor's physical values."""
     th = np.linspace(0, 2 * np.pi, n)
     return [q.to_x(m + k * s * f(th)) for q, m, s, f in zip(p, mu, sd, (np.cos, np.sin))]
-
-
-def _factor_label(name: str) -> str:
-    f = FACTORS.get(name)
-    return f"{name} ({f.doc})" if f is not None and f.doc else name
 
 
 def _score_label(event) -> str:
@@ -104,8 +99,8 @@ def rare_level_figure(res: RareResult) -> Figure:
         xs = np.concatenate([st.x[st.hit] for st in res.stages])
         if xs.size:
             ax.plot(xs[:, i], xs[:, j], "x", ms=4, color="tab:red", label="event runs")
-        ax.set_xlabel(_factor_label(names[i]))
-        ax.set_ylabel(_factor_label(names[j]))
+        ax.set_xlabel(factor_label(names[i]))
+        ax.set_ylabel(factor_label(names[j]))
         others = [names[k] for k in order[2:]]
         if others:
             ax.text(
@@ -131,7 +126,7 @@ def rare_level_figure(res: RareResult) -> Figure:
                 label="ce level thresholds" if n == 0 else None,
             )
         ax.axhline(0.0, color="tab:red", lw=1.2, label="event boundary (score 0)")
-        ax.set_xlabel(_factor_label(names[0]))
+        ax.set_xlabel(factor_label(names[0]))
         ax.set_ylabel(_score_label(cfg.event))
         ax2 = ax.twinx()
         p = cfg.perturb[0]

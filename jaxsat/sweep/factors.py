@@ -36,6 +36,7 @@ __all__ = [
     "ROLES",
     "find_path",
     "plant_path",
+    "factor_label",
     "factor_table_markdown",
 ]
 
@@ -231,3 +232,34 @@ def factor_table_markdown(table=None) -> str:
     for f in (FACTORS if table is None else table).values():
         rows.append(f"| `{f.name}` | {f.kind} | {f.target} | {ROLES[f.role]} | {f.doc} |")
     return "\n".join(rows)
+
+
+#: Units of factors whose doc does not end in ", <unit>" (RTAParams, Timing, ... fields).
+_FACTOR_UNITS = {
+    "r_c": "m",
+    "v_c": "m/s",
+    "a_c": "m/s^2",
+    "f_c": "N",
+    "mass": "kg",
+    "g0": "1/s",
+    "g1": "1/s",
+    "g2": "1/s",
+    "dt": "s",
+    "beta": "N",
+    "active_tol": "N",
+    "waypoint_timeout": "s",
+    "substep": "s",
+    "period": "s",
+    "jitter": "s",
+    "latency": "s",
+}
+
+
+def factor_label(f: str) -> str:
+    """Factor name with its unit (its doc's ', <unit>' tail or the table above), if any."""
+    fac = FACTORS.get(f)
+    unit = _FACTOR_UNITS.get(fac.attr.rsplit(".", 1)[-1] if fac else f, "")
+    if fac and not unit and ", " in fac.doc:
+        tail = fac.doc.rsplit(", ", 1)[1]
+        unit = tail if len(tail) <= 8 else ""
+    return f"{f} [{unit}]" if unit else f

@@ -7,47 +7,11 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.experiment import METRICS
+from jaxsat.metrics import metric_label
 from jaxsat.sweep.design import FACTORS, SweepDesign
+from jaxsat.sweep.factors import factor_label
 
 MAX_BINS = 30
-
-#: Units of factors whose doc does not end in ", <unit>" (RTAParams, Timing, ... fields).
-_FACTOR_UNITS = {
-    "r_c": "m",
-    "v_c": "m/s",
-    "a_c": "m/s^2",
-    "f_c": "N",
-    "mass": "kg",
-    "g0": "1/s",
-    "g1": "1/s",
-    "g2": "1/s",
-    "dt": "s",
-    "beta": "N",
-    "active_tol": "N",
-    "waypoint_timeout": "s",
-    "substep": "s",
-    "period": "s",
-    "jitter": "s",
-    "latency": "s",
-}
-
-
-def _metric_label(m: str) -> str:
-    """Metric name with its unit, e.g. 'time_s [s]'."""
-    from jaxsat.metrics import UNITS
-
-    u = UNITS.get(m, "")
-    return f"{m} [{u}]" if u else m
-
-
-def _factor_label(f: str) -> str:
-    """Factor name with its unit (its doc's ', <unit>' tail or the table above), if any."""
-    fac = FACTORS.get(f)
-    unit = _FACTOR_UNITS.get(fac.attr.rsplit(".", 1)[-1] if fac else f, "")
-    if fac and not unit and ", " in fac.doc:
-        tail = fac.doc.rsplit(", ", 1)[1]
-        unit = tail if len(tail) <= 8 else ""
-    return f"{f} [{unit}]" if unit else f
 
 
 def _fmt(v: float) -> str:
@@ -95,7 +59,7 @@ def _distribution(ax, v: np.ndarray, m: str, n: int):
         else:  # a spread below what bins can resolve
             note = f"{v.size:,} runs: {_fmt(x)} (spread {hi - lo:.1e})"
         ax.text(0.5, 0.9, note, transform=ax.transAxes, ha="center", va="top", fontsize=7)
-    ax.set_xlabel(f"{_metric_label(m)} ({runs_label(v.size, n)})", fontsize=7)
+    ax.set_xlabel(f"{metric_label(m)} ({runs_label(v.size, n)})", fontsize=7)
     ax.set_ylabel("runs", fontsize=7)
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
 
@@ -127,14 +91,67 @@ def _against(ax, x: np.ndarray, y: np.ndarray, f: str):
         ax.plot(cx, cy, "o-", ms=3, color="tab:blue")
 
 
+#: a numeric factor with more levels than this is binned (quantiles) on a heatmap axis
+HEAT_LEVELS = 8
+
+
+def _cells(x: np.ndarray, numeric: bool):
+    """(cell index per run, cell labels) of one factor's values on a heatmap axis."""
+    levels = np.unique(x)
+    if not numeric or len(levels) <= HEAT_LEVELS:
+        idx = np.searchsorted(levels, x)
+        return idx, [f"{v:.4g}" if numeric else str(v) for v in levels]
+    xf = x.astype(float)
+    q = np.unique(np.quantile(xf, np.linspace(0, 1, HEAT_LEVELS + 1)))
+    idx = np.clip(np.searchsorted(q, xf, side="right") - 1, 0, len(q) - 2)
+    return idx, [f"{a:.3g}-{b:.3g}" for a, b in zip(q[:-1], q[1:], strict=True)]
+
+
+def interaction_means(x1, x2, y, numeric=(True, True)):
+    """Mean of the finite y in each (x2 cell, x1 cell): (array (n2, n1), labels1, labels2);
+    NaN where a cell has no finite run."""
+    i1, lab1 = _cells(x1, numeric[0])
+    i2, lab2 = _cells(x2, numeric[1])
+    out = np.full((len(lab2), len(lab1)), np.nan)
+    ok = np.isfinite(y)
+    for a in range(len(lab2)):
+        for b in range(len(lab1)):
+            v = y[ok & (i2 == a) & (i1 == b)]
+            if v.size:
+                out[a, b] = v.mean()
+    return out, lab1, lab2
+
+
+def _heatmap(fig, ax, x1, x2, y, f1: str, f2: str, m: str):
+    """The mean of metric m over each combination of two factors' levels, annotated."""
+    num = tuple(FACTORS[f].kind in ("float", "int") for f in (f1, f2))
+    z, lab1, lab2 = interaction_means(x1, x2, y, num)
+    im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis")
+    ax.set_xticks(range(len(lab1)), lab1, fontsize=6, rotation=30)
+    ax.set_yticks(range(len(lab2)), lab2, fontsize=6)
+    ax.set_ylabel(factor_label(f2), fontsize=7)
+    if z.size <= 64:
+        for (a, b), v in np.ndenumerate(z):
+            if np.isfinite(v):
+                ax.text(b, a, f"{v:.3g}", ha="center", va="center", fontsize=6, color="w")
+    cb = fig.colorbar(im, ax=ax)
+    cb.set_label(f"mean {metric_label(m)}", fontsize=6)
+    cb.ax.tick_params(labelsize=6)
+    return im
+
+
 def summary_figure(table, design: SweepDesign, path: str | Path) -> Path | None:
     """PNG grid: each metric (rows) against each factor with more than one level (columns).
 
-    Few levels: mean +- SD per level over the runs; many (random designs): the runs as points
-    and the mean of ten quantile bins. Without a varying factor: a histogram per metric, or a
-    marker with the value where the metric is constant (or there is one run). Every panel uses
-    the metric's finite values and says how many runs they are; metrics with no finite value
-    are named in the title. Returns None (nothing written) if no metric has a finite value.
+    Few levels: mean +- SD per level over the runs (the SD spans the other factors' levels
+    too: a marginal view); many (random designs): the runs as points and the mean of ten
+    quantile bins. With two or more varying factors a last column shows the interaction of
+    the first two: a heatmap of the metric's mean over each combination of their levels
+    (numeric factors with many levels in quantile bins). Without a varying factor: a histogram
+    per metric, or a marker with the value where the metric is constant (or there is one run).
+    Every panel uses the metric's finite values and says how many runs they are; metrics with
+    no finite value are named in the title. Returns None (nothing written) if no metric has a
+    finite value.
     """
     import matplotlib
 
@@ -152,8 +169,9 @@ def summary_figure(table, design: SweepDesign, path: str | Path) -> Path | None:
     metrics = [m for m in METRICS if np.isfinite(y_of[m]).any()]
     if not metrics:
         return None
-    if factors:  # metrics (rows) x varying factors (columns)
-        nr, nc = len(metrics), len(factors)
+    pair = factors[:2] if len(factors) >= 2 else None
+    if factors:  # metrics (rows) x varying factors (columns) (+ the first two's interaction)
+        nr, nc = len(metrics), len(factors) + (pair is not None)
     else:  # one panel per metric, three to a row
         nc = min(3, len(metrics))
         nr = -(-len(metrics) // nc)
@@ -170,16 +188,25 @@ def summary_figure(table, design: SweepDesign, path: str | Path) -> Path | None:
         for i, m in enumerate(metrics if factors else ()):
             y = y_of[m]
             ok = np.isfinite(y)
-            for j in range(nc):
+            if pair is not None:
+                ax = axes[i, nc - 1]
+                _heatmap(fig, ax, cols[pair[0]], cols[pair[1]], y, pair[0], pair[1], m)
+                if i == 0:
+                    ax.set_title(f"mean over {pair[0]} x {pair[1]}", fontsize=7)
+                if i == len(metrics) - 1:
+                    ax.set_xlabel(factor_label(pair[0]), fontsize=8)
+            for j in range(len(factors)):
                 ax = axes[i, j]
                 ax.tick_params(labelsize=6)
                 f = factors[j]
                 _against(ax, cols[f], y, f)
+                if i == 0:
+                    ax.set_title("mean +- SD (all other factors pooled)", fontsize=7)
                 if i == len(metrics) - 1:
-                    ax.set_xlabel(_factor_label(f), fontsize=8)
+                    ax.set_xlabel(factor_label(f), fontsize=8)
                 if j == 0:
                     ax.set_ylabel(
-                        f"{_metric_label(m)}\n({runs_label(int(ok.sum()), n)})", fontsize=7
+                        f"{metric_label(m)}\n({runs_label(int(ok.sum()), n)})", fontsize=7
                     )
         title = f"sweep {design.name}: {n:,} run{'s' * (n != 1)}"
         if fixed:
