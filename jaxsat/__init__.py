@@ -19,15 +19,16 @@ from __future__ import annotations
 __version__ = "0.1.0"
 
 
-def load_policy(path=None):
+def load_policy(path=None, *, log=None):
     """Deterministic shipped (or given) policy: obs (..., 6) -> action (..., 3) in [-1, 1].
 
     Returns a ``jaxsat.training.checkpoints.LoadedPolicy``: callable, hashable, and carrying
-    the controller constants it was trained with (``.controller``).
+    the controller constants it was trained with (``.controller``) and its identity
+    (``.digest``). log: where a skipped damaged checkpoint is reported (default stderr).
     """
     from jaxsat.training.checkpoints import load_policy as _load
 
-    return _load(path)
+    return _load(path, log=log)
 
 
 __all__ = ["load_policy", "__version__"]

@@ -25,7 +25,7 @@ def test_shipped_policies_live_in_the_package():
     # old spellings still name the shipped policies
     assert ck.resolve_policy_path("ll_ppo_clean") == ck.SHIPPED_POLICIES / "ll_ppo_clean"
     assert ck.resolve_policy_path("policies/ll_ppo") == ck.SHIPPED_POLICY_DIR
-    assert len(ck.policy_hash()) == 64
+    assert len(ck.load_policy().digest) == 64
 
 
 def test_wheel_holds_policies_and_entry_points(tmp_path):

@@ -22,6 +22,7 @@ from jaxsat.cli.output import (
     update_latest,
     write_manifest,
 )
+from jaxsat.identity import DEFAULT_POLICY_NAME, policy_ref
 from jaxsat.rta.barriers import RTA_PRESETS
 
 
@@ -54,6 +55,7 @@ def cmd_baseline(args) -> int:
     res = run_baseline(policy, trials=args.trials, seed=args.seed)
     legs = exp1_legs(policy)
     res["exp1_legs"] = legs
+    res["policy"] = policy_ref(policy, args.policy or DEFAULT_POLICY_NAME)
     print(format_baseline(res))
     print(
         f"Exp-1 legs (-200 -> 300 -> -300 m along x, CW, 10 m acceptance): "
@@ -151,7 +153,7 @@ def cmd_scenario(args) -> int:
         make_manifest(
             command=_argv_line(args),
             argv=args._argv,
-            policy=args.policy,
+            policy=(args.policy, policy),
             seeds={"monte_carlo": args.seed},
             plants={sc.plant: repr(_scenario_plant(sc))},
             extra={

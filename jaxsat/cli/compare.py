@@ -78,11 +78,12 @@ def _compare_baseline(args) -> int:
 
     check_file_target(args.json, args.overwrite)
     out = {}
-    for label, path in zip(_labels(args.policies), args.policies, strict=True):
-        policy = jaxsat.load_policy(path)
+    loaded = [jaxsat.load_policy(p) for p in args.policies]  # every one before any compute
+    for label, path, policy in zip(_labels(args.policies), args.policies, loaded, strict=True):
         t0 = time.perf_counter()
         out[label] = run_baseline(policy, trials=args.trials, seed=args.seed)
         out[label]["policy"] = str(path)
+        out[label]["policy_digest"] = policy.digest
         print(f"{label}: {args.trials} episodes in {time.perf_counter() - t0:.1f} s", flush=True)
     print(format_baseline_compare(out))
     if args.json:
@@ -100,11 +101,12 @@ def _compare_run(args) -> int:
 
     check_file_target(args.json, args.overwrite)
     labels = _labels(args.policies)
+    loaded = [jaxsat.load_policy(p) for p in args.policies]  # every one before any output
     out, root = _folder(args, "compare")
     manifest = make_manifest(
         command=_argv_line(args),
         argv=args._argv,
-        policy=" ".join(map(str, args.policies)),
+        policy=list(zip(args.policies, loaded, strict=True)),
         seeds={"monte_carlo": args.seed, "baseline": args.seed},
         plants={p: p for p in args.plants},
         extra={"experiments": list(args.experiments), "runs": args.runs, "compare": labels},
@@ -114,8 +116,7 @@ def _compare_run(args) -> int:
         update_latest(root, out)
     results: dict = {e: {n: {} for n in labels} for e in args.experiments}
     t_start = time.perf_counter()
-    for label, path in zip(labels, args.policies, strict=True):
-        policy = jaxsat.load_policy(path)
+    for label, policy in zip(labels, loaded, strict=True):
         if "exp1" in args.experiments:
             base = run_baseline(policy, trials=args.baseline_trials, seed=args.seed)
             results["exp1"][label]["baseline"] = baseline_metrics(base)

@@ -97,7 +97,7 @@ def cmd_run(args) -> int:
     manifest = make_manifest(
         command=_argv_line(args),
         argv=args._argv,
-        policy=args.policy,
+        policy=(args.policy, policy),
         seeds={"monte_carlo": args.seed, "baseline": args.seed},
         plants=_plant_presets(args.plants),
         extra={

@@ -125,7 +125,7 @@ def cmd_inspection(args) -> int:
         make_manifest(
             command=_argv_line(args),
             argv=args._argv,
-            policy=args.policy,
+            policy=(args.policy, policy),
             seeds={"monte_carlo": args.seed},
             plants={p: repr(make_plant(p)) for p in args.plants},
             extra={

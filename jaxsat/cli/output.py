@@ -4,7 +4,7 @@ Each ``evaluate.py`` run (and ``scenario``) writes a new folder ``<root>/<timest
 and points ``<root>/latest`` at it. An explicit ``--out`` that already holds results is refused
 unless ``--overwrite`` (which first removes the previous run's files, so a folder never mixes
 runs). ``manifest.json`` records what made the folder: command line, versions, git commit,
-policy path and hash, seeds, plants, CPU.
+policy (argument, path, digest), seeds, plants, CPU.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ __all__ = [
     "RESULT_FILES",
     "OutputError",
     "check_file_target",
+    "export_dir_error",
     "git_commit",
     "holds_results",
     "make_manifest",
@@ -89,6 +90,28 @@ def check_file_target(path: str | Path | None, overwrite: bool, option: str = "-
     if p.exists() and not overwrite:
         raise OutputError(f"{option} {p} exists; choose another name or pass --overwrite")
     check_writable(p.parent, option)
+
+
+def export_dir_error(export: Path, overwrite: bool, own: bool) -> str | None:
+    """Why an --export folder cannot take a policy (None: it can): a file, a folder of other
+    files, an exported policy without overwrite (own: the run's own default folder, which a
+    resumed run replaces), a folder that cannot be written."""
+    export = Path(export)
+    if export.exists() and not export.is_dir():
+        return f"--export {export} is a file; give a folder"
+    if export.is_dir() and any(export.iterdir()):
+        if not (export / "policy.json").is_file():
+            return f"--export {export} holds files that are not an exported policy"
+        if not overwrite and not own:
+            return (
+                f"--export {export} already holds an exported policy; choose another folder "
+                "or pass --overwrite to replace it"
+            )
+    try:
+        check_writable(export, "--export")
+    except OutputError as e:
+        return str(e)
+    return None
 
 
 def check_writable(folder: Path, option: str) -> None:
@@ -171,25 +194,36 @@ def git_commit(start: str | Path | None = None) -> str | None:
         return None
 
 
+def _policy_entry(name, loaded) -> dict:
+    """What the manifest says of one policy: the argument, the folder it names and its
+    identity (``LoadedPolicy.digest``: weights, network and controller constants)."""
+    from jaxsat.training.checkpoints import resolve_policy_path
+
+    return {
+        "argument": None if name is None else str(name),
+        "path": str(resolve_policy_path(name).resolve()),
+        "digest": getattr(loaded, "digest", "") or None,
+    }
+
+
 def make_manifest(
     *,
     command: str,
     argv: list[str],
-    policy: str | None,
+    policy,
     seeds: dict,
     plants: dict | None = None,
     extra: dict | None = None,
 ) -> dict:
-    """The manifest of one run (JSON-serialisable)."""
+    """The manifest of one run (JSON-serialisable). policy: (argument, LoadedPolicy), or a
+    list of them (policies side by side: the manifest's ``policy`` is then a list)."""
     import jaxsat
     from jaxsat.compile_cache import cpu_description, package_version
-    from jaxsat.training.checkpoints import policy_hash, resolve_policy_path
 
-    ppath = resolve_policy_path(policy)
-    try:
-        phash = policy_hash(policy)
-    except OSError:
-        phash = None
+    if isinstance(policy, list):
+        pol = [_policy_entry(n, p) for n, p in policy]
+    else:
+        pol = _policy_entry(*policy)
     cpu = cpu_description()
     return {
         "command": command,
@@ -198,7 +232,7 @@ def make_manifest(
         "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
         "jaxsat_version": jaxsat.__version__,
         "git_commit": git_commit(),
-        "policy": {"argument": policy, "path": str(ppath.resolve()), "sha256": phash},
+        "policy": pol,
         "seeds": seeds,
         "plants": plants or {},
         "versions": {

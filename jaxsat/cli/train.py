@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from jaxsat import compile_cache  # imports no jax
+from jaxsat.cli.output import export_dir_error
 from jaxsat.cli.parser import OneLineParser
 from jaxsat.cli.train_safe import add_safe_args, safe_arg_error, safe_overrides
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
@@ -98,7 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="evals (= checkpoints) including the one at step 0",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed (default 0; a resumed run keeps its own)",
+    )
     p.add_argument(
         "--out",
         type=Path,
@@ -118,6 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DIR",
         help="export the final policy here (default <run>/policy)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="allow --export to replace an existing exported policy",
     )
     p.add_argument(
         "--final-episodes",
@@ -177,6 +188,8 @@ def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
         _fail(parser, f"--num-envs must be a positive integer, got {args.num_envs}")
     if args.final_episodes is not None and args.final_episodes < 0:
         _fail(parser, f"--final-episodes must be >= 0, got {args.final_episodes}")
+    if args.seed is not None and not 0 <= args.seed <= 2**32 - 1:
+        _fail(parser, f"--seed must be an integer in [0, 2^32 - 1], got {args.seed}")
     if args.resume is not None and args.out is not None and args.out != args.resume:
         _fail(parser, "--out and --resume name different directories; give one")
     if args.resume is None and args.num_envs is not None and args.num_envs % devices:
@@ -219,12 +232,22 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
         _fail(parser, f"--num-envs {cfg.num_envs} is not divisible by the {devices} devices")
     run_dir = args.resume or args.out
     if run_dir is None:
-        run_dir = Path("runs") / f"{args.preset}-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+        seed = 0 if args.seed is None else args.seed
+        run_dir = Path("runs") / f"{args.preset}-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         info = validate_run_dir(run_dir, resume=args.resume is not None)
     except RunError as e:
         _fail(parser, str(e))
-    if info is not None:
+    if info is None:
+        args.seed = 0 if args.seed is None else args.seed
+    else:
+        if args.seed is not None and args.seed != info["seed"]:
+            _fail(
+                parser,
+                f"--seed {args.seed}: a resumed run keeps its seed ({info['seed']} in "
+                f"{Path(run_dir) / 'run.json'}); drop --seed",
+            )
+        args.seed = info["seed"]
         saved = info["ppo"]
         if saved["num_envs"] % devices:
             _fail(
@@ -234,13 +257,9 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
             )
         if args.timesteps is None:
             cfg = PPOConfig.from_json(saved)
-    export_dir = args.export if args.export is not None else run_dir / "policy"
-    if (
-        export_dir.exists()
-        and any(export_dir.iterdir())
-        and not (export_dir / "policy.json").is_file()
-    ):
-        _fail(parser, f"--export {export_dir} holds files that are not an exported policy")
+    export_dir = args.export if args.export is not None else Path(run_dir) / "policy"
+    if (msg := export_dir_error(export_dir, args.overwrite, args.export is None)) is not None:
+        _fail(parser, msg)
     env_over = {
         "eta": args.eta,
         "success_bonus": args.success_bonus,
@@ -299,11 +318,60 @@ def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_
     }
 
 
+#: What a Ctrl-C says (``on_interrupt``): the program and the run directory, once known.
+_INTERRUPT: dict = {"prog": "train.py", "run_dir": None, "resume": "train.py --resume"}
+
+
+def on_interrupt(prog: str | None = None, run_dir=None, resume: str | None = None) -> None:
+    """Set what a Ctrl-C says: with a run directory that holds a run file, how to continue."""
+    for k, v in (("prog", prog), ("run_dir", run_dir), ("resume", resume)):
+        if v is not None:
+            _INTERRUPT[k] = v
+
+
+def _interrupt_line() -> str:
+    prog, run_dir = _INTERRUPT["prog"], _INTERRUPT["run_dir"]
+    if run_dir is not None and any(
+        (Path(run_dir) / f).is_file() for f in ("run.json", "hl_run.json")
+    ):
+        return (
+            f"{prog}: interrupted; the checkpoints so far are kept in {run_dir} "
+            f"(continue with: {_INTERRUPT['resume']} {run_dir})"
+        )
+    return f"{prog}: interrupted before the first checkpoint; nothing to resume"
+
+
+def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
+    """Ctrl-C at any point (imports and compiles included): one line, exit 130 at once. A
+    checkpoint cut short has no COMPLETE marker and is never picked up (checkpoints.py)."""
+    try:
+        sys.stdout.flush()
+    except Exception:
+        pass
+    print(_interrupt_line(), file=sys.stderr, flush=True)
+    os._exit(130)
+
+
 def main(argv=None) -> int:
+    import signal
+    import threading
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, _exit_on_sigint)
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def _main(argv=None) -> int:
     rest = list(sys.argv[1:] if argv is None else argv)
     if rest[:1] == ["hl"]:  # the HL inspection planner (jaxsat.cli.train_hl)
         from jaxsat.cli.train_hl import main as hl_main
 
+        on_interrupt(prog="train.py hl", resume="train.py hl --resume")
         return hl_main(rest[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -312,6 +380,7 @@ def main(argv=None) -> int:
     configure_process()
     devices = _device_count()
     plan = _plan(parser, args, devices)
+    on_interrupt(run_dir=plan.run_dir)
 
     # --- training (imports jax/brax) --------------------------------------------------------
     from jaxsat._compat import quiet_brax_import
@@ -343,12 +412,8 @@ def main(argv=None) -> int:
     except (RunError, ValueError, OSError) as e:  # CheckpointError, LockedError: ValueErrors
         print(f"train.py: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(
-            f"train.py: interrupted; the checkpoints so far are kept in {plan.run_dir} "
-            f"(continue with: train.py --resume {plan.run_dir})",
-            file=sys.stderr,
-        )
+    except KeyboardInterrupt:  # a SIGINT raised without the handler (main off the main thread)
+        print(_interrupt_line(), file=sys.stderr)
         return 130
     info = json.loads((plan.run_dir / "run.json").read_text())
     trained_env = WaypointParams(**ck.env_params_from_json(info["env"]))
@@ -373,6 +438,11 @@ def main(argv=None) -> int:
     except ck.CheckpointError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
+    # the run's record of what it made: the exported policy's identity (jaxsat.identity)
+    from jaxsat.identity import policy_ref
+
+    info["policy"] = policy_ref(ck.load_policy(plan.export_dir), str(plan.export_dir))
+    (plan.run_dir / "run.json").write_text(json.dumps(info, indent=2))
     print(f"exported policy to {plan.export_dir} (total {time.time() - t0:.1f} s this call)")
     return 0
 

@@ -24,10 +24,11 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from jaxsat.cli.parser import OneLineParser
     from jaxsat.training.hl_ppo import HLConfig
 
     d = HLConfig()
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="train.py hl",
         description="Train the HL inspection planner (PPO over the semi-MDP, SPEC section 9).",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -64,8 +65,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=d.checkpoint_every,
         help=f"iterations between checkpoints (default {d.checkpoint_every})",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--ll-policy", default=None, help="LL policy (default: the shipped ll_ppo)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed (default 0; a resumed run keeps its own)",
+    )
+    p.add_argument(
+        "--ll-policy",
+        default=None,
+        help="LL policy (default: the shipped ll_ppo; a resumed run: the one it was started with)",
+    )
     p.add_argument(
         "--out",
         type=Path,
@@ -87,6 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="export the final planner here (default <run>/policy)",
     )
     p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="allow --export to replace an existing exported planner",
+    )
+    p.add_argument(
         "--final-runs",
         type=int,
         default=64,
@@ -99,6 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _plan(p, args):
+    """(config, run dir, seed, the saved hl_run.json or None, the export folder), before
+    anything compiles."""
+    from jaxsat.cli.output import export_dir_error
     from jaxsat.plants.registry import PLANT_NAMES
     from jaxsat.training.hl_ppo import RUN, HLConfig
 
@@ -106,28 +124,67 @@ def _plan(p, args):
         p.error(f"--plant must be one of {', '.join(PLANT_NAMES)}, got {args.plant!r}")
     if args.final_runs < 0:
         p.error(f"--final-runs must be >= 0, got {args.final_runs}")
+    if args.seed is not None and not 0 <= args.seed <= 2**32 - 1:
+        p.error(f"--seed must be an integer in [0, 2^32 - 1], got {args.seed}")
     if args.resume is not None:
+        if args.out is not None and args.out != args.resume:
+            p.error("--out and --resume name different directories; give one")
         f = args.resume / RUN
         if not f.is_file():
             p.error(f"--resume {args.resume}: no {RUN} there (not an HL run directory)")
-        saved = json.loads(f.read_text())
-        cfg = HLConfig(**{**saved["config"], "hidden": tuple(saved["config"]["hidden"])})
-        return cfg, args.resume, int(saved["seed"])
+        try:
+            saved = json.loads(f.read_text())
+            cfg = HLConfig(**{**saved["config"], "hidden": tuple(saved["config"]["hidden"])})
+            seed = int(saved["seed"])
+        except (OSError, ValueError, TypeError, KeyError) as e:
+            p.error(f"--resume {args.resume}: {f} is unreadable or malformed ({e})")
+        if args.seed is not None and args.seed != seed:
+            p.error(
+                f"--seed {args.seed}: a resumed run keeps its seed ({seed} in {f}); drop --seed"
+            )
+        run = args.resume
+    else:
+        saved = None
+        try:
+            cfg = HLConfig(
+                iterations=args.iterations,
+                episodes=args.episodes,
+                plant=args.plant,
+                rta=args.rta,
+                geometry_spread=args.geometry_spread,
+                checkpoint_every=args.checkpoint_every,
+            )
+        except ValueError as e:
+            p.error(str(e))
+        seed = 0 if args.seed is None else args.seed
+        run = args.out or Path("runs") / f"hl-s{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+        if run.exists() and not run.is_dir():
+            p.error(f"--out {run} exists and is not a directory")
+        if run.exists() and any(run.iterdir()):
+            p.error(f"--out {run} is not empty (use --resume {run} to continue it)")
+    export = args.export if args.export is not None else run / "policy"
+    if (msg := export_dir_error(export, args.overwrite, args.export is None)) is not None:
+        p.error(msg)
+    return cfg, run, seed, saved, export
+
+
+def _ll_policy(p, args, saved):
+    """The LL policy (loaded before anything compiles; one line if it cannot be) and its name:
+    --ll-policy, else a resumed run's own, else the shipped ll_ppo."""
+    import jaxsat
+    from jaxsat.identity import DEFAULT_POLICY_NAME
+    from jaxsat.training.hl_export import HL_FORMAT
+
+    name = args.ll_policy
+    if name is None and saved is not None and isinstance(saved.get("ll_policy"), dict):
+        name = saved["ll_policy"].get("name") or None
+    name = name or DEFAULT_POLICY_NAME
     try:
-        cfg = HLConfig(
-            iterations=args.iterations,
-            episodes=args.episodes,
-            plant=args.plant,
-            rta=args.rta,
-            geometry_spread=args.geometry_spread,
-            checkpoint_every=args.checkpoint_every,
-        )
+        return jaxsat.load_policy(name), name
     except ValueError as e:
-        p.error(str(e))
-    run = args.out or Path("runs") / f"hl-s{args.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if run.exists() and any(run.iterdir()):
-        p.error(f"--out {run} is not empty (use --resume {run} to continue it)")
-    return cfg, run, args.seed
+        if HL_FORMAT in str(e):
+            p.error(f"--ll-policy {name} is an HL planner, not a low-level policy")
+        p.error(f"--ll-policy {name}: {e}")
 
 
 def _compare(cfg, planner, ll_policy, runs: int, seed: int) -> dict:
@@ -154,11 +211,12 @@ def _compare(cfg, planner, ll_policy, runs: int, seed: int) -> dict:
 
 
 def main(argv=None) -> int:
-    from jaxsat.cli.train import configure_process
+    from jaxsat.cli.train import configure_process, on_interrupt
 
     p = build_parser()
     args = p.parse_args(argv)
-    cfg, run_dir, seed = _plan(p, args)
+    cfg, run_dir, seed, saved, export = _plan(p, args)
+    on_interrupt(run_dir=run_dir)
     configure_process()
     from jaxsat import compile_cache
 
@@ -166,23 +224,29 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the RTA filter computes in float64
-    import jaxsat
     from jaxsat.sharding import batch_mesh
     from jaxsat.training.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.training.hl_ppo import train_hl
 
-    ll = jaxsat.load_policy(args.ll_policy)
+    ll, ll_name = _ll_policy(p, args, saved)
     t0 = time.time()
     try:
         res = train_hl(
-            cfg, run_dir, ll_policy=ll, seed=seed, resume=args.resume is not None, mesh=batch_mesh()
+            cfg,
+            run_dir,
+            ll_policy=ll,
+            ll_policy_name=ll_name,
+            seed=seed,
+            resume=args.resume is not None,
+            mesh=batch_mesh(),
         )
-    except KeyboardInterrupt:
-        print(
-            f"train.py hl: interrupted; the last checkpoint is kept in {run_dir} "
-            f"(continue with: train.py hl --resume {run_dir})",
-            file=sys.stderr,
-        )
+    except (ValueError, OSError) as e:  # a resume under another LL policy, a disk error
+        print(f"train.py hl: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # a SIGINT raised without train.py's handler
+        from jaxsat.cli.train import _interrupt_line
+
+        print(_interrupt_line(), file=sys.stderr)
         return 130
     print(
         f"trained in {res['wall_s']:.1f} s ({cfg.iterations} iterations x {cfg.episodes} "
@@ -199,10 +263,10 @@ def main(argv=None) -> int:
         "devices": jax.device_count(),
         "final_iteration": last,
         "keep_out": 60.0,
-        "ll_policy": args.ll_policy or "ll_ppo",
+        "ll_policy": ll_name,
+        "ll_policy_digest": ll.digest,
         "run_dir": str(run_dir),
     }
-    export = args.export or run_dir / "policy"
     export_hl_policy(export, res["params"], meta)
     if args.final_runs:
         print(f"final comparison on {args.final_runs} fresh episodes ({cfg.plant}, RTA {cfg.rta}):")

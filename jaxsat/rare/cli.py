@@ -57,9 +57,9 @@ def main(args) -> int:
     import jaxsat
     from jaxsat.bounds import check_sweep_bounds
     from jaxsat.cli.output import check_writable
+    from jaxsat.identity import DEFAULT_POLICY_NAME
     from jaxsat.sweep.cli import make_executor, report_interrupt
     from jaxsat.sweep.plan import plan
-    from jaxsat.sweep.store import _policy_fingerprint
 
     cfg = load_rare_config(args.config)
     for opt, target in (("--json", args.json), ("--figure", args.figure)):
@@ -91,7 +91,7 @@ def main(args) -> int:
             cfg,
             policy,
             out,
-            policy_id=_policy_fingerprint(args.policy),
+            policy_name=args.policy or DEFAULT_POLICY_NAME,
             executor=executor,
             max_memory=getattr(args, "max_memory", None),
             banner=banner,

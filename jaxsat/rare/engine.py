@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.experiment import METRICS
+from jaxsat.identity import check_same_policy, policy_ref
 from jaxsat.locks import OutputLock
 from jaxsat.rare.config import RareConfig
 from jaxsat.rare.stats import ce_refit, clopper_pearson, is_estimate, log_weights
@@ -63,7 +64,7 @@ class Engine:
         out: str | Path | None = None,
         *,
         progress: bool = True,
-        policy_id: str = "",
+        policy_name: str | None = None,
         mesh=None,
         log: Callable[[str], None] | None = None,
         executor=None,
@@ -72,7 +73,7 @@ class Engine:
         self.cfg, self.policy, self.mesh = cfg, policy, mesh
         self.max_memory = max_memory
         self.executor = executor
-        self.progress, self.policy_id = progress, policy_id
+        self.progress, self.policy_name = progress, policy_name
         self.log = log or (lambda s: print(s, file=sys.stderr, flush=True))
         self.out = None if out is None else Path(out)
         self.runs = 0
@@ -97,17 +98,24 @@ class Engine:
         man = {
             "format": MANIFEST_FORMAT,
             "fingerprint": self.cfg.fingerprint(),
-            "policy": self.policy_id,
+            "policy": policy_ref(self.policy, self.policy_name),
             "config": self.cfg.to_json(),
         }
         if mp.is_file():
-            old = json.loads(mp.read_text())
-            for k in ("format", "fingerprint", "policy"):
+            try:
+                old = json.loads(mp.read_text())
+            except (OSError, ValueError) as e:
+                raise ValueError(
+                    f"rare-event output {self.out}: its {MANIFEST} is unreadable ({e}); delete "
+                    "the output to start again"
+                ) from None
+            for k in ("format", "fingerprint"):
                 if old.get(k) != man[k]:
                     raise ValueError(
                         f"rare-event output {self.out} holds results of a different config "
-                        f"or policy ({k} differs); choose another --out or delete it"
+                        f"({k} differs); choose another --out or delete it"
                     )
+            check_same_policy(f"rare-event output {self.out}", old.get("policy"), man["policy"])
         elif any(self.out.iterdir()):
             raise ValueError(
                 f"rare-event output {self.out} exists and is not a rare-event directory "
@@ -131,7 +139,7 @@ class Engine:
             chunk=cfg.chunk or cfg.block,
             mesh=self.mesh,
             progress=self.progress,
-            policy_id=self.policy_id,
+            policy_name=self.policy_name,
             log=self.log,
             executor=self.executor,
             points=cfg.points(np.asarray(x, np.float64)),
@@ -346,7 +354,7 @@ def run_rare(
     out: str | Path | None = None,
     *,
     progress: bool = True,
-    policy_id: str = "",
+    policy_name: str | None = None,
     mesh=None,
     log: Callable[[str], None] | None = None,
     executor=None,
@@ -361,7 +369,7 @@ def run_rare(
         policy,
         out,
         progress=progress,
-        policy_id=policy_id,
+        policy_name=policy_name,
         mesh=mesh,
         log=log,
         executor=executor,
@@ -375,4 +383,5 @@ def run_rare(
     finally:
         eng.close()
     res.summary["config"] = cfg.to_json()
+    res.summary["policy"] = policy_ref(policy, policy_name)
     return res

@@ -11,11 +11,11 @@ import numpy as np
 
 from jaxsat.bounds import check_sweep_bounds
 from jaxsat.experiment import METRICS
+from jaxsat.identity import DEFAULT_POLICY_NAME
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, load_design
 from jaxsat.sweep.figure import runs_label, summary_figure
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.run import run_sweep
-from jaxsat.sweep.store import _policy_fingerprint
 
 
 def _default_out(design: SweepDesign) -> Path:
@@ -86,7 +86,7 @@ def main(args) -> int:
             policy,
             out,
             chunk=args.chunk,
-            policy_id=_policy_fingerprint(args.policy),
+            policy_name=args.policy or DEFAULT_POLICY_NAME,
             max_chunks=getattr(args, "max_chunks", None),
             executor=executor,
             rta_preset=preset,

@@ -13,6 +13,7 @@ import numpy as np
 
 from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
 from jaxsat.experiment import METRICS, RunConfig, controller_for
+from jaxsat.identity import policy_ref
 from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
@@ -121,7 +122,7 @@ def run_sweep(
     chunk: int | None = None,
     mesh=None,
     progress: bool = True,
-    policy_id: str = "",
+    policy_name: str | None = None,
     max_chunks: int | None = None,
     config: RunConfig | None = None,
     log: Callable[[str], None] | None = None,
@@ -136,7 +137,9 @@ def run_sweep(
     out: ``*.parquet`` (directory of parts) or ``*.csv``; None keeps results in memory.
     chunk: target runs per chunk (default: the design's, else ~2048); mesh: devices to split
     the blocks over (default: all of ``jax.devices()``; pass a one-device mesh to pin one).
-    policy_id: recorded in the manifest; resuming with another policy is refused.
+    policy_name: the name the policy was given (recorded, shown in messages); the manifest
+    records it with the policy's digest (``jaxsat.identity.policy_ref``), and resuming under
+    a policy of another digest is refused.
     max_chunks: stop after computing this many chunks (re-run to continue).
     rta_preset: the RTA filter preset of runs whose design sets no ``rta_preset`` factor.
     config: controller constants (default: the policy's; a policy trained with another f_c,
@@ -169,7 +172,7 @@ def run_sweep(
     manifest = {
         "format": MANIFEST_FORMAT,
         "fingerprint": design.fingerprint(points),
-        "policy": policy_id,
+        "policy": policy_ref(policy, policy_name),
         "columns": columns,
         "chunk": int(chunk or design.chunk or DEFAULT_CHUNK),
         "design": design.to_dict(),
@@ -186,6 +189,7 @@ def run_sweep(
         else:
             raise ValueError(f"sweep output {out}: expected a .parquet or .csv path")
         store.open()
+        manifest = store.manifest  # a resumed table keeps its chunk size
         done = store.done_ids()
         valid = set(range(design.n_runs))
         stray = done - valid

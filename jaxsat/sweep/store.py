@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
 from pathlib import Path
 
 from jaxsat.experiment import METRICS
+from jaxsat.identity import check_same_policy
 from jaxsat.locks import OutputError, OutputLock
 from jaxsat.sweep.design import SweepDesign
 
@@ -24,7 +24,8 @@ class _Store:
 
     def __init__(self, path: Path, manifest: dict):
         self.path = path
-        self.manifest = manifest
+        defaults = {"task": "waypoints", "rta_preset": "default"}
+        self.manifest = {**defaults, "policy": {"name": "", "digest": ""}, **manifest}
         self._lock = OutputLock(path, "sweep output")
 
     @property
@@ -58,13 +59,17 @@ class _Store:
                     "delete the output to start again"
                 ) from None
             old.setdefault("rta_preset", "default")  # written before the --rta flag
-            for k in ("format", "fingerprint", "policy", "columns", "rta_preset"):
-                if old.get(k) != self.manifest.get(k, "default" if k == "rta_preset" else None):
+            old.setdefault("task", "waypoints")  # written before inspection sweeps were here
+            for k in ("format", "task", "fingerprint", "columns", "rta_preset"):
+                if old.get(k) != self.manifest.get(k):
                     raise ValueError(
                         f"sweep output {self.path} holds results of a different sweep "
                         f"({k} differs: {old.get(k)!r} vs {self.manifest.get(k)!r}); "
                         "choose another --out or delete it"
                     )
+            check_same_policy(
+                f"sweep output {self.path}", old.get("policy"), self.manifest["policy"]
+            )
             self.manifest["chunk"] = old.get("chunk", self.manifest["chunk"])
             if not self.path.exists():  # the manifest was written, the table not yet
                 self._create()
@@ -229,16 +234,3 @@ def _why(e: OSError) -> str:
 
 def _columns(design: SweepDesign) -> list[str]:
     return ["run_id", "point", "replicate", *design.factor_names, *METRICS]
-
-
-def _policy_fingerprint(policy_path) -> str:
-    from jaxsat.training.checkpoints import SHIPPED_POLICY_DIR
-
-    p = Path(policy_path) if policy_path is not None else Path(SHIPPED_POLICY_DIR)
-    h = hashlib.sha256()
-    files = sorted(p.rglob("*")) if p.is_dir() else [p]
-    for f in files:
-        if f.is_file() and f.stat().st_size < 256 * 2**20:
-            h.update(f.relative_to(p).as_posix().encode() if p.is_dir() else b"")
-            h.update(f.read_bytes())
-    return h.hexdigest()[:16]

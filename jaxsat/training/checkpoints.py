@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import re
 import shutil
 from pathlib import Path
@@ -54,7 +55,6 @@ __all__ = [
     "SHIPPED_POLICIES",
     "SHIPPED_POLICY_DIR",
     "resolve_policy_path",
-    "policy_hash",
     "network_factory",
     "save_checkpoint",
     "list_checkpoints",
@@ -178,10 +178,11 @@ def load_checkpoint(path) -> tuple:
     try:
         params = ppo_checkpoint.load(step_dir.resolve())
     except Exception as e:  # orbax raises many types for damaged files
+        why = " ".join(f"{type(e).__name__}: {e}".split())
+        why = why if len(why) <= 200 else why[:197] + "..."
         raise CheckpointError(
-            f"checkpoint {step_dir} is corrupt or not a brax PPO checkpoint: "
-            f"{type(e).__name__}: {e}"
-        ) from e
+            f"checkpoint {step_dir} is corrupt or not a brax PPO checkpoint: {why}"
+        ) from None
     finally:
         logging.disable(logging.NOTSET)
     if not isinstance(params, (list, tuple)) or len(params) != 3:
@@ -202,10 +203,24 @@ def checkpoint_network_config(path) -> dict:
 # --- policies ------------------------------------------------------------------------------
 
 
-def policy_from_checkpoint(path) -> LoadedPolicy:
+def policy_from_checkpoint(path, log=None) -> LoadedPolicy:
     """Deterministic batched policy from a checkpoint (step, checkpoints or run directory);
-    its constants come from the run's run.json when the checkpoint sits in a run directory."""
-    step_dir = _resolve_checkpoint(path)
+    its constants come from the run's run.json when the checkpoint sits in a run directory.
+
+    A step directory is loaded as named; a run or checkpoints directory gives its newest
+    complete checkpoint that loads: a damaged newer one is skipped with one line to `log`
+    (default stderr), as ``train.py --resume`` does. ``.meta`` names the checkpoint used."""
+    import sys
+
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint not found: {path} does not exist")
+    if _STEP_DIR.match(path.name):
+        step_dir = _resolve_checkpoint(path)
+        params = load_checkpoint(step_dir)
+    else:
+        step_dir, params = _newest_loadable(path, log)
     run_file = step_dir.parent.parent / RUN_FILE
     controller = None
     if run_file.is_file():
@@ -213,9 +228,33 @@ def policy_from_checkpoint(path) -> LoadedPolicy:
             controller = controller_of(json.loads(run_file.read_text()))
         except (OSError, json.JSONDecodeError, TypeError, ValueError):
             controller = None
-    return policy_from_params(
-        load_checkpoint(step_dir), checkpoint_network_config(step_dir), controller
-    )
+    meta = {"checkpoint": str(step_dir), "step": int(step_dir.name)}
+    network = checkpoint_network_config(step_dir)
+    return policy_from_arrays(policy_arrays(params), network, controller, meta)
+
+
+def _newest_loadable(path: Path, log) -> tuple[Path, tuple]:
+    """(step dir, params) of the newest complete checkpoint under a run or checkpoints dir
+    that loads; CheckpointError (one line, the newest one's problem) when none does."""
+    for d in (path, path / "checkpoints"):
+        cks = list_checkpoints(d)
+        if not cks:
+            continue
+        first = None
+        for _, step_dir in reversed(cks):
+            try:
+                params = load_checkpoint(step_dir)
+            except CheckpointError as e:
+                first = first or e
+                log(f"policy {path}: checkpoint {step_dir} is damaged ({e}); trying an older one")
+                continue
+            if first is not None:
+                log(f"policy {path}: using checkpoint {step_dir}")
+            return step_dir, params
+        raise CheckpointError(
+            f"policy {path}: no complete checkpoint loads ({len(cks)} damaged; newest: {first})"
+        )
+    raise CheckpointError(f"no complete checkpoint under {path}")
 
 
 def export_policy(out_dir, params, network_config: dict, meta: dict, *, controller=None) -> Path:
@@ -265,19 +304,6 @@ def resolve_policy_path(path=None) -> Path:
     return p
 
 
-def policy_hash(path=None) -> str:
-    """sha256 (hex) over the files of a policy directory (names and bytes), or of one file."""
-    import hashlib
-
-    p = resolve_policy_path(path)
-    h = hashlib.sha256()
-    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
-    for f in files:
-        h.update((f.relative_to(p).as_posix() if p.is_dir() else f.name).encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()
-
-
 def read_export_meta(path=None) -> dict:
     """policy.json of an exported policy (default: the shipped one)."""
     path = resolve_policy_path(path)
@@ -290,20 +316,29 @@ def read_export_meta(path=None) -> dict:
         raise CheckpointError(f"{f} is unreadable ({e})") from e
 
 
-def load_policy(path=None) -> LoadedPolicy:
+def load_policy(path=None, *, log=None) -> LoadedPolicy:
     """Deterministic jit-able policy obs (..., 6) -> action (..., 3) in [-1, 1], float32.
 
     path: an exported policy directory (default: the shipped ``jaxsat/policies/ll_ppo``; a
     shipped policy's bare name such as ``"ll_ppo_clean"`` also works), or a training run /
     checkpoints / step directory (its latest complete checkpoint). The result carries its
     training constants as ``.controller`` (see ``ControllerConstants``) and, for an export,
-    its policy.json as ``.meta``.
+    its policy.json as ``.meta``; its identity as ``.digest`` (``policy_digest``: the same
+    for an export and the checkpoint it was exported from). log: where a damaged checkpoint
+    skipped for an older one is reported (default stderr).
     """
+    if path is not None and not isinstance(path, (str, os.PathLike)):
+        raise TypeError(
+            f"load_policy: path must be a policy folder, a training run folder or a shipped "
+            f"policy's name (str or os.PathLike), got {type(path).__name__} {path!r}"
+        )
     path = resolve_policy_path(path)
     if not path.exists():
         raise CheckpointError(f"policy not found: {path} does not exist")
+    if not path.is_dir():
+        raise CheckpointError(f"policy {path} is a file; give an exported policy folder")
     if not (path / EXPORT_META).is_file():
-        return policy_from_checkpoint(path)
+        return policy_from_checkpoint(path, log)
     meta = read_export_meta(path)
     if meta.get("format") != EXPORT_FORMAT:
         raise CheckpointError(f"{path}: unknown policy format {meta.get('format')!r}")

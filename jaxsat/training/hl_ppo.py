@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxsat.identity import check_same_policy, policy_ref
 from jaxsat.tasks.inspection import InspectionParams, run_batch
 from jaxsat.tasks.planners import N_FEATURES, PPOPlanner, network_apply
 
@@ -272,6 +273,7 @@ def train_hl(
     run_dir,
     *,
     ll_policy,
+    ll_policy_name: str | None = None,
     seed: int = 0,
     resume: bool = False,
     mesh=None,
@@ -280,7 +282,9 @@ def train_hl(
     """Train (or resume) the HL planner in run_dir -> {'params', 'history', 'wall_s', ...}.
 
     A checkpoint (weights, optimizer state, iteration) is written every checkpoint_every
-    iterations and at the end; metrics.jsonl gets one line per iteration."""
+    iterations and at the end; metrics.jsonl gets one line per iteration. hl_run.json records
+    the LL policy (``jaxsat.identity.policy_ref``: ll_policy_name and its digest); a resume
+    under an LL policy of another digest is refused."""
     from jaxsat.experiment import controller_for
     from jaxsat.inspection import check_geometry, make_inspection_filter
     from jaxsat.loop import ClosedLoop, horizon_steps
@@ -302,10 +306,12 @@ def train_hl(
     net = host(init_network(k_init, cfg.hidden))
     opt_state = host(opt.init(net))
     start, history, wall0 = 0, [], 0.0
+    ll_ref = policy_ref(ll_policy, ll_policy_name)
     if resume and (run_dir / CKPT).is_file():
+        info = json.loads((run_dir / RUN).read_text())
+        check_same_policy(f"HL training run {run_dir}", info.get("ll_policy"), ll_ref)
         with np.load(run_dir / CKPT) as z:
             net, opt_state, key = host(_unflat((net, opt_state, key), z))
-        info = json.loads((run_dir / RUN).read_text())
         start, wall0 = int(info["iteration"]), float(info["wall_s"])
         if (run_dir / METRICS).is_file():
             history = [json.loads(x) for x in (run_dir / METRICS).read_text().splitlines()][:start]
@@ -322,6 +328,7 @@ def train_hl(
         np.savez(run_dir / CKPT, **_flat((net, opt_state, key)))
         wall = wall0 + time.perf_counter() - t_start
         doc = {"config": cfg.to_json(), "seed": seed, "iteration": it, "wall_s": wall}
+        doc["ll_policy"] = ll_ref
         (run_dir / RUN).write_text(json.dumps(doc, indent=2))
         (run_dir / METRICS).write_text("".join(json.dumps(h) + "\n" for h in history))
 

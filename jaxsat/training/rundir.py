@@ -165,7 +165,16 @@ def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params) -> Run:
         "segments": 1,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    if config.init_policy:  # the warm start's identity: a resume from step 0 repeats it
+        info["init_policy"] = _init_policy_ref(config.init_policy)
     return Run(run_dir, config, int(seed), env_params, info)
+
+
+def _init_policy_ref(name: str) -> dict:
+    from jaxsat.identity import policy_ref
+    from jaxsat.training.checkpoints import load_policy
+
+    return policy_ref(load_policy(name), name)
 
 
 def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
@@ -178,9 +187,18 @@ def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
     start_step, restore = 0, None
     latest = _loadable_checkpoint(run_dir / CHECKPOINT_DIR, log)
     if latest is None:
+        if config.init_policy:  # the warm start again: it must be the same policy
+            from jaxsat.identity import check_same_policy
+
+            check_same_policy(
+                f"--resume {run_dir} (its warm start --init-policy)",
+                info.get("init_policy"),
+                _init_policy_ref(config.init_policy),
+            )
         log(f"resume: no complete checkpoint in {run_dir}; starting from step 0")
     else:
         start_step, restore = latest
+        restore = restore.resolve()  # orbax restores from absolute paths only
         log(f"resume: from checkpoint {restore} (step {start_step:,})")
     segment = int(info.get("segments", 1))
     info = {**info, "segments": segment + 1, "ppo": config.to_json()}
