@@ -273,19 +273,40 @@ def test_cli_writes_planner_plant_json(tmp_path, capsys):
 
 
 def test_inspection_sweep_validates_writes_and_resumes(tmp_path, small_runs, ll_policy):
+    """On the one sweep store: run ids, a manifest with the policy, a torn last line dropped
+    and its point's missing run recomputed, a resume under another policy refused, a second
+    writer refused."""
+    import jaxsat
+    from jaxsat.locks import OutputLock
     from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
+    from jaxsat.sweep.store import read_results
 
     base = {"name": "t", "task": "inspection", "plant": "cw", "rta": "none", "replicates": 2}
     with pytest.raises(ValueError, match="unknown sweep factor 'agents'"):
         InspectionSweep({**base, "factors": {"agents": [1, 2]}})
     with pytest.raises(ValueError, match=r"n_agents = 7.*n_agents must be an integer in \[1, 6\]"):
         InspectionSweep({**base, "factors": {"n_agents": [2, 7]}})
+    with pytest.raises(ValueError, match=r"inspection sweep: seed must be an integer in \[0, "):
+        InspectionSweep({**base, "seed": 2**65})
     small = {k: [v] for k, v in SMALL.items() if k != "semi_axis_x"}
     d = InspectionSweep({**base, "factors": {**small, "semi_axis_x": [110.0, 130.0]}})
-    out = inspection_sweep(d, ll_policy, tmp_path / "s.csv", log=lambda s: None)
-    rows = out.read_text().splitlines()
-    assert len(rows) == 1 + 2 * 2 and rows[0].startswith("point,replicate,")
-    inspection_sweep(d, ll_policy, out, log=lambda s: None)  # resumed: nothing left to run
-    assert out.read_text().splitlines() == rows
-    cov = [float(r.split(",")[rows[0].split(",").index("coverage")]) for r in rows[1:]]
-    assert cov == [1.0] * 4
+    out = tmp_path / "s.csv"
+    t = inspection_sweep(d, ll_policy, out, policy_name="ll_ppo", log=lambda s: None)
+    assert t["run_id"].to_pylist() == [0, 1, 2, 3] and t["coverage"].to_pylist() == [1.0] * 4
+    assert not (tmp_path / "s.csv.lock").exists()  # a clean exit leaves no lock file
+    man = json.loads((tmp_path / "s.csv.sweep.json").read_text())
+    assert man["task"] == "inspection"
+    assert man["policy"] == {"name": "ll_ppo", "digest": ll_policy.digest}
+    rows = out.read_bytes()
+    out.write_bytes(rows[:-7])  # killed mid-write: a torn last line (run 3)
+    logs = []
+    t2 = inspection_sweep(d, ll_policy, out, policy_name="ll_ppo", log=logs.append)
+    assert any("3 of 4 runs already written" in m for m in logs)
+    assert out.read_bytes() == rows and t2.equals(t)  # recomputed, bit-identical, once
+    assert read_results(out).num_rows == 4
+    other = jaxsat.load_policy("ll_ppo_rta")
+    with pytest.raises(ValueError, match=r"made with policy ll_ppo \(digest [0-9a-f]{64}\), not "
+                       r"ll_ppo_rta \(digest [0-9a-f]{64}\)"):  # fmt: skip
+        inspection_sweep(d, other, out, policy_name="ll_ppo_rta", log=lambda s: None)
+    with OutputLock(out, "sweep output"), pytest.raises(ValueError, match="another process"):
+        inspection_sweep(d, ll_policy, out, policy_name="ll_ppo", log=lambda s: None)

@@ -126,5 +126,5 @@ def test_a_second_writer_of_one_output_is_refused_and_a_dead_ones_lock_taken_ove
     out2 = tmp_path / "u.csv"
     subprocess.run([sys.executable, "-c", code, str(out2) + ".lock"], check=True)
     assert (tmp_path / "u.csv.lock").read_text() == "999999"
-    assert run_sweep(d, pd_policy, out2, progress=False).num_rows == 1
-    assert (tmp_path / "u.csv.lock").read_text().strip() == str(os.getpid())  # taken over
+    assert run_sweep(d, pd_policy, out2, progress=False).num_rows == 1  # taken over
+    assert not (tmp_path / "u.csv.lock").exists()  # and removed at the clean exit

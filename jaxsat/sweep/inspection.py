@@ -13,13 +13,16 @@
 Factors (``jaxsat.sweep.factors.INSPECTION_FACTORS``): planner, plant, rta_preset and every
 ``InspectionParams`` field by name (counts select the program, the numbers are data). Each
 design point runs its replicates as one ``run_inspection_batch`` (seed: fold of the sweep's
-seed and the point) and appends their rows to a CSV table at once, so an interrupted sweep
-keeps every finished point and the same command resumes after the last one.
+seed and the point) and is one chunk of the sweep store (``jaxsat.sweep.store``, the one every
+sweep writes): run ids ``point * replicates + replicate``, a manifest (design fingerprint, the
+LL policy's and, with the ppo planner, the HL planner's identity), an exclusive lock, atomic
+Parquet parts or fsynced CSV rows, a torn last line dropped on resume; the same command
+resumes after the last finished point. Chunks run in this process (``--ray`` is refused: an
+inspection point is one program of its own counts, not a chunk of the sweep's program).
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import itertools
 import json
@@ -29,8 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.sweep.design import _parse_levels
+from jaxsat.identity import DEFAULT_POLICY_NAME, check_same_policy, policy_ref
+from jaxsat.sweep.design import MAX_DESIGN_POINTS, _check_int, _parse_levels
 from jaxsat.sweep.factors import INSPECTION_FACTORS
+from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore
 from jaxsat.tasks.inspection import SUMMARY_METRICS
 
 __all__ = ["InspectionSweep", "inspection_sweep", "main"]
@@ -54,19 +59,20 @@ class InspectionSweep:
             )
         self.plant = d.get("plant", "sim")
         self.rta = d.get("rta", "default")
-        self.seed = d.get("seed", 0)
-        self.replicates = d.get("replicates", 8)
+        self.seed = _int("seed", d.get("seed", 0), lo=0, hi=2**32 - 1)
+        self.replicates = _int("replicates", d.get("replicates", 8))
         self.kind = d.get("design", "grid")
-        for what, v, lo in (("seed", self.seed, 0), ("replicates", self.replicates, 1)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"inspection sweep: {what} must be an integer >= {lo}, got {v!r}")
         if self.kind not in ("grid", "random"):
             raise ValueError(
                 f"inspection sweep: design must be 'grid' or 'random', got {self.kind!r}"
             )
         self.samples = d.get("samples")
-        if self.kind == "random" and (not isinstance(self.samples, int) or self.samples < 1):
-            raise ValueError("inspection sweep: a random design needs samples (an integer >= 1)")
+        if self.kind == "random":
+            if self.samples is None:
+                raise ValueError("inspection sweep: a random design needs samples (design points)")
+            _int("samples", self.samples, hi=MAX_DESIGN_POINTS)
+        elif self.samples is not None:
+            raise ValueError("inspection sweep: samples is only for design = 'random'")
         factors = d.get("factors", {})
         if not isinstance(factors, dict):
             raise ValueError("inspection sweep: factors must be a mapping of factor -> levels")
@@ -74,11 +80,26 @@ class InspectionSweep:
             (k, _parse_levels(k, v, self.kind, INSPECTION_FACTORS)) for k, v in factors.items()
         )
         self.doc = {k: d[k] for k in _KEYS if k in d}
+        n = len(self.points())
+        if n > MAX_DESIGN_POINTS or n * self.replicates > 2**31 - 1:
+            raise ValueError(
+                f"inspection sweep: {n:,} design points x {self.replicates:,} replicates is "
+                f"more than a sweep holds ({MAX_DESIGN_POINTS:,} points, 2^31 - 1 run ids)"
+            )
         for p in self.points():  # every point validated before anything compiles
             self.build(p)
 
+    @property
+    def factor_names(self) -> list[str]:
+        return [k for k, _ in self.factors]
+
+    @property
+    def columns(self) -> list[str]:
+        """The table's columns: run id, point, replicate, the factors, the run metrics."""
+        return ["run_id", "point", "replicate", *self.factor_names, *SUMMARY_METRICS]
+
     def points(self) -> list[dict]:
-        names = [k for k, _ in self.factors]
+        names = self.factor_names
         if self.kind == "grid":
             combos = itertools.product(*[lv.values for _, lv in self.factors])
             return [dict(zip(names, c, strict=True)) for c in combos]
@@ -110,67 +131,159 @@ class InspectionSweep:
         return hashlib.sha256(json.dumps(self.doc, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def inspection_sweep(design: InspectionSweep, policy, out, *, hl_policy=None, log=print) -> Path:
-    """Run (or resume) the sweep into the CSV table `out` -> its path."""
-    from jaxsat.inspection import make_planner, run_inspection_batch
+def _int(what, v, lo=1, hi=2**31 - 1):
+    try:
+        return _check_int(what, v, lo, hi)
+    except ValueError as e:
+        raise ValueError(str(e).replace("sweep design:", "inspection sweep:")) from None
 
-    out = Path(out)
-    meta = out.with_suffix(out.suffix + ".json")
-    fp = design.fingerprint()
-    done = set()
-    if out.is_file() and meta.is_file():
-        if json.loads(meta.read_text()).get("fingerprint") != fp:
-            raise ValueError(f"{out} holds another sweep's results (remove it to start anew)")
-        with open(out, newline="") as f:
-            done = {int(r["point"]) for r in csv.DictReader(f)}
-    elif out.exists():
-        raise ValueError(f"{out} exists and is not this sweep's table (remove it to start anew)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    meta.write_text(json.dumps({"fingerprint": fp, "design": design.doc}, indent=2))
+
+def _planner_ref(name: str | None, planner) -> dict:
+    """The HL planner's identity: SHA-256 of its weights (name, dtype, shape, bytes) and its
+    keep-out radius (``jaxsat.identity`` record)."""
+    import jax
+
+    h = hashlib.sha256()
+    for path, a in jax.tree_util.tree_flatten_with_path(planner.params)[0]:
+        a = np.ascontiguousarray(np.asarray(a))
+        h.update(f"{jax.tree_util.keystr(path)}:{a.dtype.str}:{a.shape}\0".encode() + a.tobytes())
+    h.update(repr(float(planner.keep_out)).encode())
+    return {"name": name or "hl_ppo", "digest": h.hexdigest()}
+
+
+def inspection_sweep(
+    design: InspectionSweep,
+    policy,
+    out=None,
+    *,
+    hl_policy=None,
+    policy_name: str | None = None,
+    log=None,
+):
+    """Run (or resume) the sweep -> its table (pyarrow.Table sorted by run_id).
+
+    out: ``*.csv`` or ``*.parquet`` (the sweep store), None keeps the table in memory.
+    policy: the LL policy; policy_name its name (recorded beside its digest: a resume under
+    a policy of another digest is refused); hl_policy: the ppo planner's folder (default the
+    shipped hl_ppo; recorded and checked the same way when a point uses it)."""
+    import pyarrow as pa
+
+    from jaxsat.inspection import make_planner, run_inspection_batch
+    from jaxsat.sweep.store import _column_types
+
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     points = design.points()
-    names = [k for k, _ in design.factors]
-    cols = ["point", "replicate", *names, *SUMMARY_METRICS]
-    new = not out.is_file()
-    t0 = time.perf_counter()
-    with open(out, "a", newline="") as f:
-        w = csv.writer(f)
-        if new:
-            w.writerow(cols)
+    names, cols, R = design.factor_names, design.columns, design.replicates
+    planners = {p.get("planner", "greedy") for p in points}
+    hl = make_planner("ppo", hl_policy) if "ppo" in planners else None
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "task": "inspection",
+        "fingerprint": design.fingerprint(),
+        "policy": policy_ref(policy, policy_name),
+        "hl_policy": None if hl is None else _planner_ref(hl_policy, hl),
+        "columns": cols,
+        "chunk": R,
+        "design": design.doc,
+        "rta_preset": design.rta,
+    }
+    store, done, parts = None, set(), []
+    if out is not None:
+        out = Path(out)
+        if out.suffix not in (".csv", ".parquet"):
+            raise ValueError(f"inspection sweep output {out}: expected a .parquet or .csv path")
+        store = (CSVStore if out.suffix == ".csv" else ParquetStore)(out, manifest)
+        store.open()
+    try:
+        if store is not None:
+            old = json.loads(store.manifest_path.read_text()).get("hl_policy")
+            if old is not None or manifest["hl_policy"] is not None:
+                check_same_policy(
+                    f"inspection sweep output {out} (its HL planner)", old, manifest["hl_policy"]
+                )
+            done = store.done_ids()
+            if store.repaired:
+                log(f"{out}: {store.repaired:,} duplicate row(s) of runs written twice removed")
+            stray = done - set(range(len(points) * R))
+            if stray:
+                raise ValueError(
+                    f"inspection sweep output {out}: holds run ids outside the design "
+                    f"({len(stray)})"
+                )
+            if done:
+                log(f"resuming {out}: {len(done):,} of {len(points) * R:,} runs already written")
+        types = _column_types(cols)
+        t0 = time.perf_counter()
         for i, p in enumerate(points):
-            if i in done:
+            ids = np.arange(i * R, (i + 1) * R, dtype=np.int64)
+            missing = np.array([int(j) not in done for j in ids])
+            if not missing.any():
                 continue
             plant, rta, planner, params = design.build(p)
-            seed = (design.seed * 1_000_003 + i) % 2**32
             res = run_inspection_batch(
                 plant,
                 policy,
-                make_planner(planner, hl_policy),
+                hl if planner == "ppo" else make_planner(planner),
                 params,
                 rta=rta,
-                runs=design.replicates,
-                seed=seed,
+                runs=R,
+                seed=(design.seed * 1_000_003 + i) % 2**32,
             )
-            for r in range(design.replicates):
-                row = [i, r, *[p[k] for k in names]]
-                w.writerow(row + [float(np.asarray(res[m])[r]) for m in SUMMARY_METRICS])
-            f.flush()
+            vals = {"run_id": ids[missing], "point": np.full(int(missing.sum()), i)}
+            vals["replicate"] = (ids % R)[missing]
+            for k in names:
+                vals[k] = [p[k]] * int(missing.sum())
+            for m in SUMMARY_METRICS:
+                vals[m] = np.asarray(res[m], np.float64).reshape(-1)[missing]
+            table = pa.table({c: pa.array(vals[c], type=types.get(c)) for c in cols})
+            if store is None:
+                parts.append(table)
+            else:
+                try:
+                    store.write(table, i)
+                except OSError as e:
+                    raise OutputError(
+                        f"inspection sweep output {out}: cannot write point {i} "
+                        f"({e.strerror or e}); the {len(done):,} runs written before are "
+                        "kept: make room or fix the permissions and rerun the same command"
+                    ) from None
+            done.update(int(j) for j in ids[missing])
             log(
                 f"[{i + 1}/{len(points)}] {p}: coverage time "
                 f"{float(np.mean(res['coverage_time_s'])):.1f} s "
                 f"(elapsed {time.perf_counter() - t0:.0f} s)"
             )
-    return out
+    finally:
+        if store is not None:
+            store.close()
+    if store is not None:
+        return store.read()
+    return pa.concat_tables(parts).sort_by("run_id") if parts else None
 
 
 def main(args, doc: dict) -> int:
     """``evaluate.py sweep`` of a design with task = "inspection"."""
     import jaxsat
 
+    for flag, given in (
+        ("--ray", getattr(args, "ray", None) is not None),
+        ("--ray-workers", getattr(args, "ray_workers", None) is not None),
+        ("--chunk", getattr(args, "chunk", None) is not None),
+        ("--rta", getattr(args, "rta", None) is not None),
+        ("--max-memory", getattr(args, "max_memory", None) is not None),
+    ):
+        if given:
+            raise ValueError(
+                f"{flag} does not apply to an inspection sweep ({args.config}: task = "
+                "'inspection'): its chunk is one design point, run in this process, with the "
+                "design's rta; drop it"
+            )
     design = InspectionSweep(doc)
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in design.name)
     out = Path(args.out) if args.out else Path("results") / f"sweep_{safe}.csv"
-    if out.suffix != ".csv":
-        raise ValueError(f"an inspection sweep writes a .csv table, got --out {out}")
+    if out.suffix not in (".csv", ".parquet"):
+        raise ValueError(f"an inspection sweep writes a .csv or .parquet table, got --out {out}")
+    policy = jaxsat.load_policy(args.policy)
     n = len(design.points())
     print(
         f"inspection sweep {design.name}: {n} design points x {design.replicates} "
@@ -178,9 +291,7 @@ def main(args, doc: dict) -> int:
         file=sys.stderr,
     )
     try:
-        inspection_sweep(
-            design, jaxsat.load_policy(args.policy), out, log=lambda s: print(s, file=sys.stderr)
-        )
+        inspection_sweep(design, policy, out, policy_name=args.policy or DEFAULT_POLICY_NAME)
     except KeyboardInterrupt:
         from jaxsat.sweep.cli import report_interrupt
 

@@ -191,6 +191,8 @@ def run_sweep(
         store.open()
         manifest = store.manifest  # a resumed table keeps its chunk size
         done = store.done_ids()
+        if store.repaired:
+            log(f"{out}: {store.repaired:,} duplicate row(s) of runs written twice removed")
         valid = set(range(design.n_runs))
         stray = done - valid
         if stray:

@@ -22,6 +22,8 @@ class _Store:
     killed writer's lock is taken over): a second writer of the same table is refused with the
     holder's pid. ``close`` releases it."""
 
+    repaired = 0  # duplicate rows removed by done_ids
+
     def __init__(self, path: Path, manifest: dict):
         self.path = path
         defaults = {"task": "waypoints", "rta_preset": "default"}
@@ -110,12 +112,51 @@ class ParquetStore(_Store):
         self.path.mkdir(parents=True, exist_ok=True)
 
     def done_ids(self) -> set[int]:
+        """The run ids written. A run id in two parts (two writers at once, before locks were
+        per file) with equal rows is kept once: the later copy is removed (its part rewritten
+        without it, atomically); with different rows the table is refused."""
         import pyarrow.parquet as pq
 
         ids: set[int] = set()
-        for f in sorted(self.path.glob("part-*.parquet")):
-            ids.update(pq.read_table(f, columns=["run_id"]).column(0).to_pylist())
+        parts = sorted(self.path.glob("part-*.parquet"))
+        per_part = [pq.read_table(f, columns=["run_id"]).column(0).to_pylist() for f in parts]
+        for f_ids in per_part:
+            ids.update(f_ids)
+        if sum(map(len, per_part)) != len(ids):
+            self._dedupe(parts)
+            ids = set()
+            for f in sorted(self.path.glob("part-*.parquet")):
+                ids.update(pq.read_table(f, columns=["run_id"]).column(0).to_pylist())
         return ids
+
+    def _dedupe(self, parts):
+        import pyarrow.parquet as pq
+
+        first: dict[int, tuple] = {}
+        plans = []
+        for f in parts:
+            t = pq.read_table(f)
+            rows = t.to_pylist()
+            keep = []
+            for i, r in enumerate(rows):
+                key, row = int(r["run_id"]), _row_key(r)
+                if key not in first:
+                    first[key] = row
+                    keep.append(i)
+                elif first[key] != row:
+                    raise ValueError(_conflict(self.path, key))
+            if len(keep) < len(rows):
+                plans.append((f, t, keep))
+        n = 0
+        for f, t, keep in plans:
+            n += t.num_rows - len(keep)
+            if not keep:
+                f.unlink()
+                continue
+            tmp = f.with_name(f".{f.name}.tmp")
+            pq.write_table(t.take(keep), tmp)
+            os.replace(tmp, f)
+        self.repaired = n
 
     def write(self, table, seq: int):
         import pyarrow.parquet as pq
@@ -157,16 +198,40 @@ class CSVStore(_Store):
             f.write(",".join(self.manifest["columns"]) + "\n")
 
     def done_ids(self) -> set[int]:
-        import csv
-
-        with open(self.path, "rb+") as f:  # drop a torn last line (killed mid-write)
+        """The run ids written, after dropping a torn last line (a writer killed mid-write).
+        A run id on two lines (two writers at once) with equal rows is kept once (the file
+        rewritten in place without the later line); with different rows it is refused."""
+        with open(self.path, "rb+") as f:
             data = f.read()
             if data and not data.endswith(b"\n"):
-                f.truncate(data.rfind(b"\n") + 1)
-        with open(self.path, newline="") as f:
-            r = csv.reader(f)
-            next(r, None)
-            return {int(row[0]) for row in r if row}
+                data = data[: data.rfind(b"\n") + 1]
+                f.truncate(len(data))
+            lines = data.splitlines(keepends=True)
+            first: dict[int, bytes] = {}
+            keep = lines[:1]
+            for ln in lines[1:]:
+                if not ln.strip():
+                    continue
+                try:
+                    key = int(ln.split(b",", 1)[0])
+                except ValueError:
+                    raise ValueError(
+                        f"sweep output {self.path}: a row does not start with a run id "
+                        f"({ln[:60]!r}); delete the output to start again"
+                    ) from None
+                if key not in first:
+                    first[key] = ln
+                    keep.append(ln)
+                elif first[key] != ln:
+                    raise ValueError(_conflict(self.path, key))
+            if len(keep) < len(lines):
+                self.repaired = len(lines) - len(keep)
+                f.seek(0)  # in place: the file's own lock (its inode) stays the same
+                f.write(b"".join(keep))
+                f.truncate()
+                f.flush()
+                os.fsync(f.fileno())
+        return set(first)
 
     def write(self, table, seq: int):
         import io
@@ -192,6 +257,7 @@ def read_results(path: str | Path, columns: list[str] | None = None):
     metrics float64, each factor column its kind's type). columns: the table's columns
     (default: from its manifest)."""
     import pyarrow as pa
+    import pyarrow.compute as pc
     import pyarrow.csv as pcsv
     import pyarrow.parquet as pq
 
@@ -207,6 +273,12 @@ def read_results(path: str | Path, columns: list[str] | None = None):
         if not parts:
             return pa.table({c: pa.array([], pa.float64()) for c in (columns or ["run_id"])})
         t = pa.concat_tables([pq.read_table(f) for f in parts])
+    n_ids = len(pc.unique(t.column("run_id"))) if "run_id" in t.column_names else t.num_rows
+    if n_ids != t.num_rows:
+        raise ValueError(
+            f"sweep table {path} holds {t.num_rows - n_ids:,} row(s) of runs written twice; "
+            "rerun the sweep's command on it to repair it (or delete it)"
+        )
     return t.sort_by("run_id")
 
 
@@ -214,18 +286,31 @@ def _column_types(columns: list[str]) -> dict:
     """Arrow types of a sweep table's columns (the ones Parquet stores)."""
     import pyarrow as pa
 
-    from jaxsat.sweep.factors import FACTORS
+    from jaxsat.sweep.factors import FACTORS, INSPECTION_FACTORS
+    from jaxsat.tasks.inspection import SUMMARY_METRICS
 
     kinds = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "choice": pa.string()}
     out = {}
     for c in columns:
         if c in ("run_id", "point", "replicate", "targets_reached"):
             out[c] = pa.int64()
-        elif c in FACTORS:
-            out[c] = kinds[FACTORS[c].kind]
-        elif c in METRICS:
+        elif c in FACTORS or c in INSPECTION_FACTORS:
+            out[c] = kinds[(FACTORS.get(c) or INSPECTION_FACTORS[c]).kind]
+        elif c in METRICS or c in SUMMARY_METRICS:
             out[c] = pa.float64()
     return out
+
+
+def _row_key(row: dict) -> tuple:
+    """A row's values, NaN equal to NaN (two copies of one run compare equal)."""
+    return tuple(("nan",) if isinstance(v, float) and v != v else v for v in row.values())
+
+
+def _conflict(path, run_id: int) -> str:
+    return (
+        f"sweep output {path} holds run id {run_id} twice with different values (two writers "
+        "at once, or a foreign table): it cannot be trusted; delete it and run again"
+    )
 
 
 def _why(e: OSError) -> str:
