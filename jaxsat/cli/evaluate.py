@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--json", default=None, metavar="OUT", help="write the result here")
     q.add_argument("--figure", default=None, metavar="PNG", help="draw the result here")
     q.add_argument(
+        "--overwrite", action="store_true", help="allow replacing an existing --json or --figure"
+    )
+    q.add_argument(
         "--out",
         default=None,
         metavar="DIR",

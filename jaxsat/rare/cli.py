@@ -56,15 +56,17 @@ def main(args) -> int:
     args.ray / args.ray_workers (the sweep engine's chunks as Ray tasks)."""
     import jaxsat
     from jaxsat.bounds import check_sweep_bounds
-    from jaxsat.cli.output import check_writable
+    from jaxsat.cli.output import check_file_target
     from jaxsat.identity import DEFAULT_POLICY_NAME
     from jaxsat.sweep.cli import make_executor, report_interrupt
     from jaxsat.sweep.plan import plan
 
     cfg = load_rare_config(args.config)
-    for opt, target in (("--json", args.json), ("--figure", args.figure)):
-        if target is not None:
-            check_writable(Path(target).parent, opt)
+    overwrite = getattr(args, "overwrite", False)
+    check_file_target(args.json, overwrite, "--json")  # a folder, an existing file: refused
+    check_file_target(args.figure, overwrite, "--figure")
+    if args.out not in (None, "-") and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ValueError(f"--out {args.out} is a file; the results directory must be a folder")
     # every factor value at the perturbations' centres, validated before any output
     try:
         plan(cfg.sweep_design(1), cfg.points(np.array([[p.a for p in cfg.perturb]], np.float64)))

@@ -34,6 +34,8 @@ from jaxsat.rta.barriers import RTA_PRESETS as _FILTER_PRESETS  # noqa: E402
 #: fitted to each run's plant: its period, latency, jitter and model-error bound)
 RTA_PRESETS = ("off", *_FILTER_PRESETS)
 METHODS = ("mc", "ce", "search")
+#: Metrics of the RTA filter's activity: constant 0 with the RTA off.
+_RTA_METRICS = ("rta_active_fraction", "mean_intervention")
 
 
 from jaxsat.rare.spec import (  # noqa: E402,F401  (re-exported)
@@ -178,8 +180,29 @@ class RareConfig:
             raw=json.dumps(d, sort_keys=True, default=str),
         )
         out._check_sections()
-        out.sweep_design(1).base_scenario()  # fail early on a bad scenario
+        scen = out.sweep_design(1).base_scenario()  # fail early on a bad scenario
+        out._check_event_applies(scen)
         return out
+
+    def _check_event_applies(self, scen) -> None:
+        """Refuse an event on a metric that has no value in these runs (it would give p = 0
+        or 1 by construction): the agent-agent separation of a lone agent (+inf), the RTA's
+        activity with the RTA off (0)."""
+        from jaxsat.metrics import NOT_APPLICABLE
+
+        for c in self.event.clauses:
+            need = NOT_APPLICABLE.get(c.metric)
+            if need is not None and scen.n_agents < need:
+                raise _err(
+                    f"event {str(c)!r}: {c.metric} needs at least {need} agents and scenario "
+                    f"{self.scenario!r} has {scen.n_agents} (it is not applicable: +inf in "
+                    "every run); choose a multi-agent scenario or another metric"
+                )
+            if c.metric in _RTA_METRICS and self.rta == "off":
+                raise _err(
+                    f"event {str(c)!r}: {c.metric} is 0 in every run with rta = 'off' (not "
+                    "applicable); set rta to a filter preset or choose another metric"
+                )
 
     def _check_sections(self):
         ce, se = dict(self.ce), dict(self.search)

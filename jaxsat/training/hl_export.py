@@ -37,22 +37,51 @@ def export_hl_policy(out_dir, net, meta: dict) -> Path:
 
 def load_hl_policy(path=None) -> PPOPlanner:
     """The trained HL planner (deterministic: its best point) from an exported folder
-    (default: the shipped ``jaxsat/policies/hl_ppo``)."""
+    (default: the shipped ``jaxsat/policies/hl_ppo``). Every problem with the folder (missing,
+    unreadable, another format, layers that do not chain from the features to one output,
+    non-finite weights) is one ValueError naming the file."""
     p = SHIPPED_HL if path is None else Path(path)
     if path is not None and not p.exists() and len(p.parts) == 1:
         p = SHIPPED_HL.parent / p.name
     meta_f = p / "policy.json"
     if not meta_f.is_file():
         raise ValueError(f"no HL policy at {p} (missing policy.json)")
-    meta = json.loads(meta_f.read_text())
+    try:
+        meta = json.loads(meta_f.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"HL policy {meta_f} is unreadable ({' '.join(str(e).split())})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"HL policy {meta_f} must hold a JSON object")
     if meta.get("format") != HL_FORMAT or meta.get("n_features") != N_FEATURES:
         raise ValueError(f"{p}: not an HL policy of format {HL_FORMAT} with {N_FEATURES} features")
-    with np.load(p / "params.npz") as z:
-        net = {}
-        for head in ("policy", "value"):
-            n = len([k for k in z.files if k.startswith(head + "/") and k.endswith("/w")])
-            net[head] = [
-                {"w": jnp.asarray(z[f"{head}/{i}/w"]), "b": jnp.asarray(z[f"{head}/{i}/b"])}
-                for i in range(n)
-            ]
-    return PPOPlanner(params=net, keep_out=float(meta.get("keep_out", 60.0)))
+    keep_out = meta.get("keep_out", 60.0)
+    if isinstance(keep_out, bool) or not isinstance(keep_out, (int, float)) or not keep_out > 0:
+        raise ValueError(f"HL policy {meta_f}: keep_out must be a number > 0, got {keep_out!r}")
+    f = p / "params.npz"
+    try:
+        with np.load(f) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as e:  # a missing file, not a zip, a damaged member
+        why = " ".join(f"{type(e).__name__}: {e}".split())
+        raise ValueError(f"HL policy {f} is missing or corrupt ({why[:200]})") from None
+    net = {}
+    for head, n_in in (("policy", N_FEATURES), ("value", 2 * N_FEATURES)):
+        n = len([k for k in arrays if k.startswith(head + "/") and k.endswith("/w")])
+        layers = []
+        for i in range(n):
+            w, b = arrays.get(f"{head}/{i}/w"), arrays.get(f"{head}/{i}/b")
+            ok = w is not None and b is not None and w.ndim == 2
+            if not ok or w.shape[0] != n_in or b.shape != w.shape[1:]:
+                raise ValueError(
+                    f"HL policy {f}: layer {head}/{i} is missing or its shape does not chain "
+                    f"from {n_in} inputs (w {getattr(w, 'shape', None)}, b "
+                    f"{getattr(b, 'shape', None)})"
+                )
+            if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
+                raise ValueError(f"HL policy {f}: layer {head}/{i} holds non-finite weights")
+            layers.append({"w": jnp.asarray(w), "b": jnp.asarray(b)})
+            n_in = w.shape[1]
+        if not layers or n_in != 1:
+            raise ValueError(f"HL policy {f}: the {head} head must end in one output")
+        net[head] = layers
+    return PPOPlanner(params=net, keep_out=float(keep_out))
