@@ -16,7 +16,17 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ["LockedError", "OutputError", "OutputLock", "lock_path"]
+__all__ = ["LockedError", "OutputError", "OutputLock", "lock_path", "release_held"]
+
+#: The locks this process holds (``release_held``: a Ctrl-C that leaves by ``os._exit``).
+_HELD: set = set()
+
+
+def release_held() -> None:
+    """Release every lock this process holds (their files removed): for an exit that skips
+    the writers' own ``finally`` (``os._exit`` on Ctrl-C)."""
+    for lock in list(_HELD):
+        lock.release()
 
 
 class LockedError(ValueError):
@@ -90,6 +100,7 @@ class OutputLock:
             raise
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD.add(self)
         return self
 
     def _lock_target(self) -> None:
@@ -114,6 +125,7 @@ class OutputLock:
     def release(self) -> None:
         import fcntl
 
+        _HELD.discard(self)
         if self._target_fd is not None:
             os.close(self._target_fd)  # closing drops its flock
             self._target_fd = None

@@ -29,14 +29,14 @@ from jaxsat.training import checkpoints as ck  # noqa: E402
 from jaxsat.training.ppo import PRESETS, RunError, validate_run_dir  # noqa: E402
 
 
-def _run_train(args, timeout=240):
+def _run_train(args, timeout=240, cwd=ROOT):
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     return subprocess.run(
         [sys.executable, str(ROOT / "train.py"), *args],
         capture_output=True,
         text=True,
-        cwd=ROOT,
+        cwd=cwd,
         env=env,
         timeout=timeout,
     )
@@ -130,8 +130,10 @@ def test_resume_continues_step_count(smoke_run, tmp_path):
     lines = (copy / "metrics.jsonl").read_text().splitlines()
     (copy / "metrics.jsonl").write_text("\n".join(lines[:-1]) + "\n")
     (copy / "checkpoints" / f"{cfg.total_steps:012d}").mkdir()  # a half-written one
-    p = _run_train(["--resume", str(copy), "--final-episodes", "0"])
+    # a relative run directory, as the interrupted run prints it (orbax wants absolute paths)
+    p = _run_train(["--resume", "resumed", "--final-episodes", "0"], cwd=tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
+    assert not (tmp_path / "resumed.lock").exists()  # a clean exit leaves no lock file
     assert f"step {cfg.eval_interval:,}" in p.stdout  # resumed from that checkpoint
     recs = [json.loads(ln) for ln in (copy / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in recs] == [i * cfg.eval_interval for i in range(cfg.num_evals)]
@@ -141,6 +143,37 @@ def test_resume_continues_step_count(smoke_run, tmp_path):
     assert meta["steps"] == cfg.total_steps
     assert meta["preset"] == "smoke"  # the run's own preset, not the flag's default
     assert json.loads((copy / "run.json").read_text())["segments"] == 2
+
+
+def test_one_digest_for_a_run_its_checkpoints_and_its_export(smoke_run):
+    """A run directory (its newest complete checkpoint), its checkpoints directory, that
+    step directory and the export are one policy: one digest, recorded in run.json."""
+    run, _ = smoke_run
+    digest = ck.load_policy(run / "policy").digest
+    newest = ck.latest_checkpoint(run / "checkpoints")[1]
+    for name in (run, run / "checkpoints", newest):
+        assert ck.load_policy(name).digest == digest, name
+    assert json.loads((run / "run.json").read_text())["policy"]["digest"] == digest
+    older = ck.list_checkpoints(run / "checkpoints")[0][1]
+    assert ck.load_policy(older).digest != digest
+
+
+def test_a_run_with_a_damaged_newest_checkpoint_as_policy_falls_back(smoke_run, tmp_path):
+    run, _ = smoke_run
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy, ignore=lambda d, names: ["policy"] if Path(d) == run else [])
+    cks = ck.list_checkpoints(copy / "checkpoints")
+    for f in cks[-1][1].rglob("*"):
+        if f.is_file() and f.name not in (ck.COMPLETE_FILE, ck.NETWORK_FILE):
+            f.write_bytes(b"\x00garbage")
+    logs = []
+    p = ck.load_policy(copy, log=logs.append)
+    assert p.digest == ck.load_policy(cks[-2][1]).digest and p.meta["step"] == cks[-2][0]
+    assert len(logs) == 2 and "is damaged" in logs[0] and "using checkpoint" in logs[1]
+    assert all("\n" not in m for m in logs)
+    with pytest.raises(ck.CheckpointError, match="corrupt") as e:
+        ck.load_policy(cks[-1][1])  # the damaged one named itself: refused, in one line
+    assert "\n" not in str(e.value) and len(str(e.value)) < 400
 
 
 def test_resume_falls_back_past_a_damaged_checkpoint_and_locks_the_run(smoke_run, tmp_path):

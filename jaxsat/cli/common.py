@@ -14,6 +14,7 @@ from jaxsat.cli.output import (
     new_run_folder,
     prepare_out,
 )
+from jaxsat.locks import release_held
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 from jaxsat.validation import jsonable
 
@@ -227,6 +228,7 @@ def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a re
     except Exception:
         pass
     print(_interrupted_line(), file=sys.stderr, flush=True)
+    release_held()  # no lock file left behind
     os._exit(130)
 
 

@@ -33,6 +33,7 @@ from jaxsat import compile_cache  # imports no jax
 from jaxsat.cli.output import export_dir_error
 from jaxsat.cli.parser import OneLineParser
 from jaxsat.cli.train_safe import add_safe_args, safe_arg_error, safe_overrides
+from jaxsat.locks import OutputLock, release_held
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
@@ -349,6 +350,7 @@ def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a re
     except Exception:
         pass
     print(_interrupt_line(), file=sys.stderr, flush=True)
+    release_held()  # no lock file left behind
     os._exit(130)
 
 
@@ -392,7 +394,6 @@ def _main(argv=None) -> int:
 
         jax.config.update("jax_enable_x64", True)
     from jaxsat.envs import WaypointParams
-    from jaxsat.training import checkpoints as ck
     from jaxsat.training.ppo import train_ppo
 
     try:
@@ -415,6 +416,20 @@ def _main(argv=None) -> int:
     except KeyboardInterrupt:  # a SIGINT raised without the handler (main off the main thread)
         print(_interrupt_line(), file=sys.stderr)
         return 130
+    try:  # the run directory is this process's again while it exports (one writer)
+        with OutputLock(plan.run_dir, "training run"):
+            return _finish(argv, args, plan, res, devices, t0)
+    except (ValueError, OSError) as e:  # LockedError, CheckpointError, a disk error
+        print(f"train.py: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+
+
+def _finish(argv, args, plan: _Plan, res, devices: int, t0: float) -> int:
+    """After training: the final evaluation, the export and run.json's record of it."""
+    from jaxsat.envs import WaypointParams
+    from jaxsat.identity import policy_ref
+    from jaxsat.training import checkpoints as ck
+
     info = json.loads((plan.run_dir / "run.json").read_text())
     trained_env = WaypointParams(**ck.env_params_from_json(info["env"]))
     if res.params is None:
@@ -431,16 +446,8 @@ def _main(argv=None) -> int:
         policy = ck.policy_from_params(res.params, res.network_config, trained_env)
         final = _final_evaluation(policy, final_eps, int(info["seed"]), trained_env)
     meta = _export_meta(argv, args, info, res, devices=devices, final=final, run_dir=plan.run_dir)
-    try:
-        ck.export_policy(
-            plan.export_dir, res.params, res.network_config, meta, controller=trained_env
-        )
-    except ck.CheckpointError as e:
-        print(f"train.py: error: {e}", file=sys.stderr)
-        return 2
+    ck.export_policy(plan.export_dir, res.params, res.network_config, meta, controller=trained_env)
     # the run's record of what it made: the exported policy's identity (jaxsat.identity)
-    from jaxsat.identity import policy_ref
-
     info["policy"] = policy_ref(ck.load_policy(plan.export_dir), str(plan.export_dir))
     (plan.run_dir / "run.json").write_text(json.dumps(info, indent=2))
     print(f"exported policy to {plan.export_dir} (total {time.time() - t0:.1f} s this call)")

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
 import time
 from pathlib import Path
 
@@ -32,6 +33,7 @@ import numpy as np
 import optax
 
 from jaxsat.identity import check_same_policy, policy_ref
+from jaxsat.locks import OutputLock
 from jaxsat.tasks.inspection import InspectionParams, run_batch
 from jaxsat.tasks.planners import N_FEATURES, PPOPlanner, network_apply
 
@@ -282,16 +284,22 @@ def train_hl(
     """Train (or resume) the HL planner in run_dir -> {'params', 'history', 'wall_s', ...}.
 
     A checkpoint (weights, optimizer state, iteration) is written every checkpoint_every
-    iterations and at the end; metrics.jsonl gets one line per iteration. hl_run.json records
-    the LL policy (``jaxsat.identity.policy_ref``: ll_policy_name and its digest); a resume
-    under an LL policy of another digest is refused."""
+    iterations and at the end (atomically: a kill never leaves half of one); metrics.jsonl
+    gets one line per iteration. hl_run.json records the LL policy
+    (``jaxsat.identity.policy_ref``: ll_policy_name and its digest); a resume under an LL
+    policy of another digest is refused. The run directory is locked while this call trains
+    (``jaxsat.locks``): a second trainer of it is refused."""
+    with OutputLock(run_dir, "HL training run"):
+        return _train_hl(cfg, Path(run_dir), ll_policy, ll_policy_name, seed, resume, mesh, log)
+
+
+def _train_hl(cfg, run_dir: Path, ll_policy, ll_policy_name, seed, resume, mesh, log) -> dict:
     from jaxsat.experiment import controller_for
     from jaxsat.inspection import check_geometry, make_inspection_filter
     from jaxsat.loop import ClosedLoop, horizon_steps
     from jaxsat.plants.registry import make_plant
     from jaxsat.sharding import pad_batch, padded_size, shard_batch
 
-    run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     params = InspectionParams(geometry_spread=cfg.geometry_spread)
     plant = make_plant(cfg.plant)
@@ -324,13 +332,19 @@ def train_hl(
     E = padded_size(cfg.episodes, mesh)
     t_start = time.perf_counter()
 
-    def save(it):
-        np.savez(run_dir / CKPT, **_flat((net, opt_state, key)))
+    def save(it):  # each file written beside and renamed over: whole or absent, never torn
+        tmp = run_dir / f".{CKPT}.tmp.npz"
+        np.savez(tmp, **_flat((net, opt_state, key)))
+        os.replace(tmp, run_dir / CKPT)
         wall = wall0 + time.perf_counter() - t_start
         doc = {"config": cfg.to_json(), "seed": seed, "iteration": it, "wall_s": wall}
         doc["ll_policy"] = ll_ref
-        (run_dir / RUN).write_text(json.dumps(doc, indent=2))
-        (run_dir / METRICS).write_text("".join(json.dumps(h) + "\n" for h in history))
+        for name, text in (
+            (RUN, json.dumps(doc, indent=2)),
+            (METRICS, "".join(json.dumps(h) + "\n" for h in history)),
+        ):
+            (run_dir / f".{name}.tmp").write_text(text)
+            os.replace(run_dir / f".{name}.tmp", run_dir / name)
 
     for it in range(start, cfg.iterations):
         key, k_roll, k_upd = jax.random.split(key, 3)

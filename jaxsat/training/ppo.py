@@ -227,21 +227,31 @@ def train_ppo(
     configuration, seed and env parameters come from run_dir/run.json (config.num_timesteps
     may extend the run) and training restarts from the newest complete checkpoint that loads.
     preset: the preset's name, recorded in a new run's run.json. The run directory is locked
-    (``<run_dir>.lock``) while this call trains: a second trainer of it is refused.
+    (``<run_dir>.lock``, removed when this call returns) while it trains: a second trainer
+    of it is refused.
     """
-    from jaxsat._compat import patch_brax_ppo, quiet_brax_import
+    from jaxsat._compat import quiet_brax_import
 
     quiet_brax_import()
+    run = open_run(
+        config, run_dir, seed=seed, env_params=env_params, resume=resume, log=log, preset=preset
+    )
+    try:
+        return _train(run, log)
+    finally:
+        run.lock.release()
+
+
+def _train(run: Run, log) -> TrainResult:
+    """The segment of an opened run: brax's PPO for the evals left (``train_ppo``)."""
     import jax
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
 
+    from jaxsat._compat import patch_brax_ppo
     from jaxsat.envs import wrap_for_training
     from jaxsat.training import checkpoints as ck
 
-    run = open_run(
-        config, run_dir, seed=seed, env_params=env_params, resume=resume, log=log, preset=preset
-    )
     config, total = run.config, run.config.total_steps
     remaining_evals = max(0, (total - run.start_step) // config.eval_interval)
     env, eval_env = _training_envs(config, run.env_params)
