@@ -43,7 +43,40 @@ _RARE = (
 )
 _PERTURB = '[perturb.start_offset_x]\ndist = "normal"\nmean = 0.0\nsd = 10.0\n'
 
-# (name, argv after the interpreter, files {relative path: text}, expected exit status)
+_SW = 'name = "p"\nscenario = "exp1"\n[factors]\nplant = ["cw"]\n'
+_INSP = (
+    'name = "q"\ntask = "inspection"\nplant = "cw"\nrta = "none"\nreplicates = 2\n'
+    "[factors]\nn_points = [6]\nn_agents = [2]\nsemi_axis_x = [120.0]\nsemi_axis_y = [150.0]\n"
+    "semi_axis_z = [120.0]\nhorizon = [1500.0]\nneighbours = [2]\n"
+)
+# a snippet's helper: run an entry point of the checkout (as a probe does) -> CompletedProcess
+_RUN = (
+    "import os, subprocess, sys\n"
+    "R = os.environ['PYTHONPATH']\n"
+    "def run(*a):\n"
+    "    return subprocess.run([sys.executable, os.path.join(R, a[0]), *a[1:]],\n"
+    "                          capture_output=True, text=True)\n"
+    "def relay(p):\n"
+    "    sys.stderr.write(p.stderr)\n"
+    "    sys.exit(p.returncode)\n"
+)
+_SMOKE = ["train.py", "--preset", "smoke", "--out", "run", "--final-episodes", "0"]
+_HL_RUN = {  # an HL run directory made with another LL policy (its recorded identity)
+    "hl/hl_run.json": json.dumps(
+        {
+            "config": {"iterations": 1, "episodes": 2, "plant": "cw", "rta": "none", "hidden": [8]},
+            "seed": 0,
+            "iteration": 1,
+            "wall_s": 1.0,
+            "ll_policy": {"name": "ll_ppo_clean", "digest": "0" * 64},
+        }
+    ),
+    "hl/hl_checkpoint.npz": "",
+}
+
+# (name, argv after the interpreter, files {relative path: text}, expected exit status);
+# files "@pre": commands run first, in order (argv lists as a probe's: the first resumable
+# output, a damage to it), each expected to exit 0
 PROBES: list[tuple[str, list[str], dict, int]] = [
     # --- flags ----------------------------------------------------------------------------
     ("run --runs 1e9", ["evaluate.py", "run", "--runs", "1000000000", "--out", "o"], {}, 2),
@@ -418,6 +451,272 @@ PROBES: list[tuple[str, list[str], dict, int]] = [
         {"@run": "badenv"},
         2,
     ),
+    # --- issue 27: policy identity, resumes under another policy ---------------------------
+    (
+        "policy: one digest for a shipped name and its path",
+        [
+            "-c",
+            "import os, sys, jaxsat\n"
+            "a = jaxsat.load_policy('ll_ppo_clean').digest\n"
+            "here = os.path.dirname(jaxsat.__file__)\n"
+            "b = jaxsat.load_policy(os.path.join(here, 'policies', 'll_ppo_clean')).digest\n"
+            "c = jaxsat.load_policy('ll_ppo_rta').digest\n"
+            "ok = a == b and a != c and len(a) == 64\n"
+            "print(f'll_ppo_clean by name and by path: {a[:16]} == {b[:16]}; "
+            "ll_ppo_rta {c[:16]}', file=sys.stderr)\n"
+            "sys.exit(0 if ok else 1)\n",
+        ],
+        {},
+        0,
+    ),
+    (
+        "sweep: resumed under another policy",
+        ["evaluate.py", "sweep", "sw.toml", "--out", "t.csv", "--policy", "ll_ppo_rta"],
+        {
+            "sw.toml": _SW,
+            "@pre": [
+                ["evaluate.py", "sweep", "sw.toml", "--out", "t.csv", "--policy", "ll_ppo_clean"]
+            ],
+        },
+        2,
+    ),
+    (
+        "rare: resumed under another policy",
+        ["evaluate.py", "rare", "r.toml", "--out", "res", "--policy", "ll_ppo_rta"],
+        {
+            "r.toml": _RARE + _PERTURB,
+            "@pre": [["evaluate.py", "rare", "r.toml", "--out", "res", "--policy", "ll_ppo_clean"]],
+        },
+        2,
+    ),
+    (
+        "inspection sweep: resumed under another policy",
+        ["evaluate.py", "sweep", "i.toml", "--out", "t.csv", "--policy", "ll_ppo_rta"],
+        {
+            "i.toml": _INSP,
+            "@pre": [
+                ["evaluate.py", "sweep", "i.toml", "--out", "t.csv", "--policy", "ll_ppo_clean"]
+            ],
+        },
+        2,
+    ),
+    (
+        "train --resume: its warm-start policy changed",
+        ["train.py", "--resume", "run"],
+        {"@run": "initpolicy"},
+        2,
+    ),
+    (
+        "train hl --resume under another --ll-policy",
+        ["train.py", "hl", "--resume", "hl", "--ll-policy", "ll_ppo_rta"],
+        _HL_RUN,
+        2,
+    ),
+    # --- issue 27: events, inspection sweeps, locks, output paths, one-line errors ----------
+    (
+        "rare: min_separation_m event with one agent",
+        ["evaluate.py", "rare", "r.toml", "--out", "-"],
+        {"r.toml": _RARE.replace("distance_m > 3000", "min_separation_m < 50") + _PERTURB},
+        2,
+    ),
+    (
+        "rare: rta_active_fraction event with the RTA off",
+        ["evaluate.py", "rare", "r.toml", "--out", "-"],
+        {"r.toml": _RARE.replace("distance_m > 3000", "rta_active_fraction > 0.1") + _PERTURB},
+        2,
+    ),
+    ("inspection sweep: --ray", ["evaluate.py", "sweep", "i.toml", "--ray"], {"i.toml": _INSP}, 2),
+    (
+        "inspection sweep: seed = 2^65",
+        ["evaluate.py", "sweep", "i.toml"],
+        {"i.toml": _INSP.replace("replicates", "seed = 36893488147419103232\nreplicates")},
+        2,
+    ),
+    (
+        "inspection sweep: a torn last line is redone, rows once",
+        [
+            "-c",
+            _RUN + "p = run('evaluate.py', 'sweep', 'i.toml', '--out', 't.csv')\n"
+            "from jaxsat.sweep import read_results\n"
+            "ids = read_results('t.csv')['run_id'].to_pylist()\n"
+            "print(f'exit {p.returncode}; run ids {ids}', file=sys.stderr)\n"
+            "sys.exit(p.returncode or (ids != [0, 1]))\n",
+        ],
+        {
+            "i.toml": _INSP,
+            "@pre": [
+                ["evaluate.py", "sweep", "i.toml", "--out", "t.csv"],
+                ["-c", "import os; os.truncate('t.csv', os.path.getsize('t.csv') - 9)"],
+            ],
+        },
+        0,
+    ),
+    (
+        "inspection sweep: a second writer at once",
+        [
+            "-c",
+            _RUN + "from jaxsat.locks import OutputLock\n"
+            "with OutputLock('t.csv', 'sweep output'):\n"
+            "    relay(run('evaluate.py', 'sweep', 'i.toml', '--out', 't.csv'))\n",
+        ],
+        {"i.toml": _INSP},
+        2,
+    ),
+    (
+        "sweep: a second writer through a symlink",
+        [
+            "-c",
+            _RUN + "from jaxsat.locks import OutputLock\n"
+            "os.symlink('tc.parquet', 'lc.parquet')\n"
+            "with OutputLock('tc.parquet', 'sweep output'):\n"
+            "    relay(run('evaluate.py', 'sweep', 'sw.toml', '--out', 'lc.parquet'))\n",
+        ],
+        {"sw.toml": _SW},
+        2,
+    ),
+    (
+        "sweep: a second writer through d/../",
+        [
+            "-c",
+            _RUN + "from jaxsat.locks import OutputLock\n"
+            "os.mkdir('d')\n"
+            "with OutputLock(os.path.abspath('t.csv'), 'sweep output'):\n"
+            "    relay(run('evaluate.py', 'sweep', 'sw.toml', '--out', 'd/../t.csv'))\n",
+        ],
+        {"sw.toml": _SW},
+        2,
+    ),
+    (
+        "sweep: duplicate CSV rows counted once, no lock file left",
+        [
+            "-c",
+            _RUN + "p = run('evaluate.py', 'sweep', 'sw.toml', '--out', 't.csv')\n"
+            "from jaxsat.sweep import read_results\n"
+            "ids = read_results('t.csv')['run_id'].to_pylist()\n"
+            "left = [f for f in os.listdir('.') if f.endswith('.lock')]\n"
+            "print(f'exit {p.returncode}; run ids {ids}; lock files {left}', file=sys.stderr)\n"
+            "sys.exit(p.returncode or (ids != [0]) or bool(left))\n",
+        ],
+        {
+            "sw.toml": _SW,
+            "@pre": [
+                ["evaluate.py", "sweep", "sw.toml", "--out", "t.csv"],
+                [
+                    "-c",
+                    "t = open('t.csv').read()\n"
+                    "open('t.csv', 'a').write(t.splitlines()[-1] + '\\n')",
+                ],
+            ],
+        },
+        0,
+    ),
+    (
+        "train --export onto an existing policy",
+        ["train.py", "--preset", "smoke", "--out", "r", "--export", "pol"],
+        {"@policy": "copy"},
+        2,
+    ),
+    ("train --export FILE", ["train.py", "--out", "r", "--export", "f"], {"f": "x"}, 2),
+    ("train hl --export FILE", ["train.py", "hl", "--out", "r", "--export", "f"], {"f": "x"}, 2),
+    (
+        "rare --json DIR",
+        ["evaluate.py", "rare", "r.toml", "--json", "d", "--out", "-"],
+        {"r.toml": _RARE + _PERTURB, "d/x": ""},
+        2,
+    ),
+    (
+        "rare --out FILE",
+        ["evaluate.py", "rare", "r.toml", "--out", "f"],
+        {"r.toml": _RARE + _PERTURB, "f": ""},
+        2,
+    ),
+    (
+        "scenario --figure DIR",
+        ["evaluate.py", "scenario", "sc.toml", "--figure", "d", "--out", "o"],
+        {**_scenario(), "d/x": ""},
+        2,
+    ),
+    (
+        "train --resume RELATIVE (continues a run)",
+        ["train.py", "--resume", "run", "--timesteps", "7680", "--final-episodes", "0"],
+        {"@pre": [_SMOKE]},
+        0,
+    ),
+    (
+        "--policy RUN whose newest checkpoint is corrupt: falls back",
+        ["evaluate.py", "baseline", "--policy", "run", "--trials", "2"],
+        {
+            "@pre": [
+                _SMOKE,
+                [
+                    "-c",
+                    "import pathlib\n"
+                    "d = sorted(pathlib.Path('run/checkpoints').iterdir())[-1]\n"
+                    "for f in d.rglob('*'):\n"
+                    "    if f.is_file() and f.name not in ('COMPLETE', 'jaxsat_network.json'):\n"
+                    "        f.write_bytes(b'garbage')\n",
+                ],
+            ]
+        },
+        0,
+    ),
+    (
+        "--policy RUN whose only checkpoint is corrupt",
+        ["evaluate.py", "baseline", "--policy", "run", "--trials", "2"],
+        {"@run": "corrupt"},
+        2,
+    ),
+    ("train hl --ll-policy nowhere", ["train.py", "hl", "--ll-policy", "nowhere"], {}, 2),
+    ("train hl --ll-policy hl_ppo", ["train.py", "hl", "--ll-policy", "hl_ppo"], {}, 2),
+    ("train hl --iterations x: no usage block", ["train.py", "hl", "--iterations", "x"], {}, 2),
+    (
+        "train --resume --seed 5",
+        ["train.py", "--resume", "run", "--seed", "5"],
+        {"@run": "corrupt"},
+        2,
+    ),
+    (
+        "train hl --resume --seed 5",
+        ["train.py", "hl", "--resume", "hl", "--seed", "5"],
+        _HL_RUN,
+        2,
+    ),
+    (
+        "inspection --hl-policy: policy.json unparsable",
+        ["evaluate.py", "inspection", "--planner", "ppo", "--hl-policy", "hl", "--no-figures"],
+        {"hl/policy.json": "{", "hl/params.npz": ""},
+        2,
+    ),
+    (
+        "train: Ctrl-C in the first seconds",
+        [
+            "-c",
+            "import os, signal, subprocess, sys, time\n"
+            "env = {k: v for k, v in os.environ.items() if k != 'XLA_FLAGS'}\n"
+            "p = subprocess.Popen([sys.executable, os.path.join(os.environ['PYTHONPATH'], "
+            "'train.py'), '--preset', 'smoke', '--out', 'r'], env=env, "
+            "stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)\n"
+            "time.sleep(2.0)\n"
+            "p.send_signal(signal.SIGINT)\n"
+            "sys.stderr.write(p.communicate()[1])\n"
+            "sys.exit(p.returncode)\n",
+        ],
+        {},
+        130,
+    ),
+    (
+        "jaxsat.load_policy(123)",
+        [
+            "-c",
+            "import jaxsat\n"
+            "try:\n"
+            "    jaxsat.load_policy(123)\n"
+            "except TypeError as e:\n"
+            "    raise SystemExit(f'TypeError: {e}') from None\n",
+        ],
+        {},
+        1,
+    ),
     # --- API: env and gym starts ----------------------------------------------------------
     (
         "WaypointEnv.reset_to(start=NaN)",
@@ -497,7 +796,8 @@ def _make_policy(dest: Path, how: str) -> None:
 
 def _make_run(dest: Path, how: str = "corrupt") -> None:
     """A training run folder whose only checkpoint is damaged (orbax files overwritten), or
-    (how "badenv") whose run.json has an env block WaypointParams refuses."""
+    (how "badenv") whose run.json has an env block WaypointParams refuses, or (how
+    "initpolicy") no checkpoint and a warm start recorded under another digest."""
     sys.path.insert(0, str(ROOT))
     from jaxsat.training.config import get_preset
     from jaxsat.training.rundir import RUN_FORMAT
@@ -508,13 +808,37 @@ def _make_run(dest: Path, how: str = "corrupt") -> None:
     (ck / "jaxsat_network.json").write_text("{}")
     (ck / "_CHECKPOINT_METADATA").write_text("\x00garbage")
     (ck / "ppo_network_config.json").write_text("{}")
-    env = {"f_c": 1.0} if how == "corrupt" else {"f_c": "1.0", "colour": 3}
+    env = {"f_c": "1.0", "colour": 3} if how == "badenv" else {"f_c": 1.0}
     info = {"format": RUN_FORMAT, "seed": 0, "ppo": get_preset("smoke").to_json(), "env": env}
+    if how == "initpolicy":  # warm-started from ll_ppo when it had another digest
+        import shutil
+
+        shutil.rmtree(dest / "checkpoints")
+        info["ppo"]["init_policy"] = "ll_ppo"
+        info["init_policy"] = {"name": "ll_ppo", "digest": "0" * 64}
     (dest / "run.json").write_text(json.dumps(info))
+
+
+def _pre(tmp: Path, steps: list) -> str | None:
+    """Run the @pre commands in tmp; the first failure's last stderr line (None: all ran)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("XLA_FLAGS", None)
+    for argv in steps:
+        cmd = [
+            PY,
+            *[str(ROOT / a) if a.endswith(".py") and i == 0 else a for i, a in enumerate(argv)],
+        ]
+        p = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=600)
+        if p.returncode != 0:
+            lines = [ln for ln in p.stderr.splitlines() if ln.strip()] or ["(no stderr)"]
+            return f"@pre {' '.join(argv)[:80]} failed (exit {p.returncode}): {lines[-1]}"
+    return None
 
 
 def _setup(tmp: Path, files: dict) -> None:
     for name, text in files.items():
+        if name == "@pre":
+            continue  # run_probe runs them after the files are written
         if name == "@policy":
             _make_policy(tmp / "pol", text)
             continue
@@ -537,6 +861,18 @@ def run_probe(name, argv, files, expect, timeout) -> dict:
     with tempfile.TemporaryDirectory(prefix="probe-") as tmp:
         tmp = Path(tmp)
         _setup(tmp, files)
+        failed = _pre(tmp, files.get("@pre", []))
+        if failed is not None:
+            return {
+                "probe": name,
+                "rc": "setup",
+                "expect": expect,
+                "lines": 1,
+                "traceback": False,
+                "message": failed,
+                "seconds": 0.0,
+                "ok": False,
+            }
         cmd = [
             PY,
             *[str(ROOT / a) if a.endswith(".py") and i == 0 else a for i, a in enumerate(argv)],

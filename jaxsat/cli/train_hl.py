@@ -137,7 +137,9 @@ def _plan(p, args):
             cfg = HLConfig(**{**saved["config"], "hidden": tuple(saved["config"]["hidden"])})
             seed = int(saved["seed"])
         except (OSError, ValueError, TypeError, KeyError) as e:
-            p.error(f"--resume {args.resume}: {f} is unreadable or malformed ({e})")
+            p.error(
+                f"--resume {args.resume}: {f} is unreadable or malformed ({type(e).__name__}: {e})"
+            )
         if args.seed is not None and args.seed != seed:
             p.error(
                 f"--seed {args.seed}: a resumed run keeps its seed ({seed} in {f}); drop --seed"

@@ -159,13 +159,15 @@ def inspection_sweep(
     hl_policy=None,
     policy_name: str | None = None,
     log=None,
+    banner: str | None = None,
 ):
     """Run (or resume) the sweep -> its table (pyarrow.Table sorted by run_id).
 
     out: ``*.csv`` or ``*.parquet`` (the sweep store), None keeps the table in memory.
     policy: the LL policy; policy_name its name (recorded beside its digest: a resume under
     a policy of another digest is refused); hl_policy: the ppo planner's folder (default the
-    shipped hl_ppo; recorded and checked the same way when a point uses it)."""
+    shipped hl_ppo; recorded and checked the same way when a point uses it). banner: a line
+    to log once the output is open and checked (before any compute)."""
     import pyarrow as pa
 
     from jaxsat.inspection import make_planner, run_inspection_batch
@@ -212,6 +214,8 @@ def inspection_sweep(
                 )
             if done:
                 log(f"resuming {out}: {len(done):,} of {len(points) * R:,} runs already written")
+        if banner:
+            log(banner)
         types = _column_types(cols)
         t0 = time.perf_counter()
         for i, p in enumerate(points):
@@ -285,13 +289,13 @@ def main(args, doc: dict) -> int:
         raise ValueError(f"an inspection sweep writes a .csv or .parquet table, got --out {out}")
     policy = jaxsat.load_policy(args.policy)
     n = len(design.points())
-    print(
+    banner = (  # logged once the output is open and checked (a refused one is one line)
         f"inspection sweep {design.name}: {n} design points x {design.replicates} "
-        f"replicate(s) -> {out}",
-        file=sys.stderr,
+        f"replicate(s) -> {out}"
     )
+    name = args.policy or DEFAULT_POLICY_NAME
     try:
-        inspection_sweep(design, policy, out, policy_name=args.policy or DEFAULT_POLICY_NAME)
+        inspection_sweep(design, policy, out, policy_name=name, banner=banner)
     except KeyboardInterrupt:
         from jaxsat.sweep.cli import report_interrupt
 
