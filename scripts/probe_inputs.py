@@ -525,7 +525,12 @@ PROBES: list[tuple[str, list[str], dict, int]] = [
         {"r.toml": _RARE.replace("distance_m > 3000", "rta_active_fraction > 0.1") + _PERTURB},
         2,
     ),
-    ("inspection sweep: --ray", ["evaluate.py", "sweep", "i.toml", "--ray"], {"i.toml": _INSP}, 2),
+    (
+        "inspection sweep: --chunk",
+        ["evaluate.py", "sweep", "i.toml", "--chunk", "4"],
+        {"i.toml": _INSP},
+        2,
+    ),
     (
         "inspection sweep: seed = 2^65",
         ["evaluate.py", "sweep", "i.toml"],
@@ -638,7 +643,16 @@ PROBES: list[tuple[str, list[str], dict, int]] = [
     ),
     (
         "train --resume RELATIVE (continues a run)",
-        ["train.py", "--resume", "run", "--timesteps", "7680", "--final-episodes", "0"],
+        [
+            "-c",
+            _RUN + "p = run('train.py', '--resume', 'run', '--timesteps', '7680', "
+            "'--final-episodes', '0')\n"
+            "import json\n"
+            "steps = [json.loads(ln)['step'] for ln in open('run/metrics.jsonl')]\n"
+            "sys.stderr.write(p.stderr)\n"
+            "print(f'exit {p.returncode}; eval steps {steps}', file=sys.stderr)\n"
+            "sys.exit(p.returncode or steps[-1] != 7680)\n",
+        ],
         {"@pre": [_SMOKE]},
         0,
     ),

@@ -122,3 +122,21 @@ def test_a_killed_driver_resumes_to_the_same_table(local, cluster, tmp_path):
     got = read_results(out)
     assert got.equals(local)
     assert np.array_equal(got.column("run_id").to_numpy(), np.arange(local.num_rows))
+
+
+def test_an_inspection_sweep_on_ray_equals_the_in_process_one(cluster, tmp_path):
+    """Inspection points as Ray tasks: the driver writes them as they arrive; the table is the
+    in-process one, each run once."""
+    import jaxsat
+    from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
+
+    small = {"n_points": [6], "n_agents": [2], "semi_axis_y": [150.0], "semi_axis_z": [120.0]}
+    small |= {"horizon": [1500.0], "neighbours": [2], "semi_axis_x": [110.0, 130.0]}
+    doc = {"name": "ri", "task": "inspection", "plant": "cw", "rta": "none", "replicates": 2}
+    d = InspectionSweep({**doc, "factors": small})
+    policy = jaxsat.load_policy()
+    local = inspection_sweep(d, policy, None, log=lambda s: None)
+    out = tmp_path / "ri.parquet"
+    got = inspection_sweep(d, policy, out, executor=cluster, log=lambda s: None)
+    assert got.equals(local) and got.column("run_id").to_pylist() == [0, 1, 2, 3]
+    assert read_results(out).equals(local)

@@ -170,6 +170,7 @@ def test_a_run_with_a_damaged_newest_checkpoint_as_policy_falls_back(smoke_run, 
     p = ck.load_policy(copy, log=logs.append)
     assert p.digest == ck.load_policy(cks[-2][1]).digest and p.meta["step"] == cks[-2][0]
     assert len(logs) == 2 and "is damaged" in logs[0] and "using checkpoint" in logs[1]
+    assert str(cks[-1][1]) in logs[0] and str(cks[-2][1]) in logs[1]
     assert all("\n" not in m for m in logs)
     with pytest.raises(ck.CheckpointError, match="corrupt") as e:
         ck.load_policy(cks[-1][1])  # the damaged one named itself: refused, in one line

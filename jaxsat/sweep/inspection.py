@@ -17,12 +17,13 @@ seed and the point) and is one chunk of the sweep store (``jaxsat.sweep.store``,
 sweep writes): run ids ``point * replicates + replicate``, a manifest (design fingerprint, the
 LL policy's and, with the ppo planner, the HL planner's identity), an exclusive lock, atomic
 Parquet parts or fsynced CSV rows, a torn last line dropped on resume; the same command
-resumes after the last finished point. Chunks run in this process (``--ray`` is refused: an
-inspection point is one program of its own counts, not a chunk of the sweep's program).
+resumes after the last finished point. Points run in this process or, with ``--ray``, as Ray
+tasks (``jaxsat.sweep.ray_exec.RayExecutor``: this process stays the single writer).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -151,6 +152,39 @@ def _planner_ref(name: str | None, planner) -> dict:
     return {"name": name or "hl_ppo", "digest": h.hexdigest()}
 
 
+@dataclasses.dataclass(kw_only=True)
+class PointJob:
+    """One design point to compute (the executor interface of ``jaxsat.sweep.run``): group 0
+    (one shared payload: ``run_point`` and the policies), seq the point's index, args the
+    point's (plant, rta, planner, params, runs, seed), missing which replicates to write."""
+
+    group: int
+    seq: int
+    shared: tuple
+    args: tuple
+    missing: np.ndarray
+    point: dict
+
+
+def run_point(policy, hl, plant, rta, planner, params, runs: int, seed: int) -> dict:
+    """One design point's replicates as one batched program -> {metric: (runs,) float64}."""
+    from jaxsat.inspection import make_planner, run_inspection_batch
+
+    pl = hl if planner == "ppo" else make_planner(planner)
+    res = run_inspection_batch(plant, policy, pl, params, rta=rta, runs=runs, seed=seed)
+    return {m: np.asarray(res[m], np.float64).reshape(-1) for m in SUMMARY_METRICS}
+
+
+class _InProcess:
+    """The points computed in order in this process."""
+
+    @staticmethod
+    def map(jobs):
+        for job in jobs:
+            fn, const = job.shared
+            yield job, fn(*const, *job.args)
+
+
 def inspection_sweep(
     design: InspectionSweep,
     policy,
@@ -160,6 +194,7 @@ def inspection_sweep(
     policy_name: str | None = None,
     log=None,
     banner: str | None = None,
+    executor=None,
 ):
     """Run (or resume) the sweep -> its table (pyarrow.Table sorted by run_id).
 
@@ -167,10 +202,12 @@ def inspection_sweep(
     policy: the LL policy; policy_name its name (recorded beside its digest: a resume under
     a policy of another digest is refused); hl_policy: the ppo planner's folder (default the
     shipped hl_ppo; recorded and checked the same way when a point uses it). banner: a line
-    to log once the output is open and checked (before any compute)."""
+    to log once the output is open and checked (before any compute). executor: None (this
+    process) or a ``jaxsat.sweep.ray_exec.RayExecutor`` (points as Ray tasks, written here as
+    they arrive)."""
     import pyarrow as pa
 
-    from jaxsat.inspection import make_planner, run_inspection_batch
+    from jaxsat.inspection import make_planner
     from jaxsat.sweep.store import _column_types
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
@@ -218,25 +255,28 @@ def inspection_sweep(
             log(banner)
         types = _column_types(cols)
         t0 = time.perf_counter()
-        for i, p in enumerate(points):
+        shared = (run_point, (policy, hl))
+
+        def jobs():
+            for i, p in enumerate(points):
+                ids = np.arange(i * R, (i + 1) * R, dtype=np.int64)
+                missing = np.array([int(j) not in done for j in ids])
+                if missing.any():
+                    plant, rta, planner, params = design.build(p)
+                    seed = (design.seed * 1_000_003 + i) % 2**32
+                    args = (plant, rta, planner, params, R, seed)
+                    yield PointJob(
+                        group=0, seq=i, shared=shared, args=args, missing=missing, point=p
+                    )
+
+        k = 0
+        for job, res in (executor or _InProcess()).map(jobs()):
+            i, missing = job.seq, job.missing
             ids = np.arange(i * R, (i + 1) * R, dtype=np.int64)
-            missing = np.array([int(j) not in done for j in ids])
-            if not missing.any():
-                continue
-            plant, rta, planner, params = design.build(p)
-            res = run_inspection_batch(
-                plant,
-                policy,
-                hl if planner == "ppo" else make_planner(planner),
-                params,
-                rta=rta,
-                runs=R,
-                seed=(design.seed * 1_000_003 + i) % 2**32,
-            )
             vals = {"run_id": ids[missing], "point": np.full(int(missing.sum()), i)}
             vals["replicate"] = (ids % R)[missing]
-            for k in names:
-                vals[k] = [p[k]] * int(missing.sum())
+            for name in names:
+                vals[name] = [job.point[name]] * int(missing.sum())
             for m in SUMMARY_METRICS:
                 vals[m] = np.asarray(res[m], np.float64).reshape(-1)[missing]
             table = pa.table({c: pa.array(vals[c], type=types.get(c)) for c in cols})
@@ -252,9 +292,10 @@ def inspection_sweep(
                         "kept: make room or fix the permissions and rerun the same command"
                     ) from None
             done.update(int(j) for j in ids[missing])
+            k += 1
             log(
-                f"[{i + 1}/{len(points)}] {p}: coverage time "
-                f"{float(np.mean(res['coverage_time_s'])):.1f} s "
+                f"[point {i + 1}/{len(points)}, {len(done):,}/{len(points) * R:,} runs] "
+                f"{job.point}: coverage time {float(np.mean(res['coverage_time_s'])):.1f} s "
                 f"(elapsed {time.perf_counter() - t0:.0f} s)"
             )
     finally:
@@ -268,10 +309,9 @@ def inspection_sweep(
 def main(args, doc: dict) -> int:
     """``evaluate.py sweep`` of a design with task = "inspection"."""
     import jaxsat
+    from jaxsat.sweep.cli import make_executor, report_interrupt
 
     for flag, given in (
-        ("--ray", getattr(args, "ray", None) is not None),
-        ("--ray-workers", getattr(args, "ray_workers", None) is not None),
         ("--chunk", getattr(args, "chunk", None) is not None),
         ("--rta", getattr(args, "rta", None) is not None),
         ("--max-memory", getattr(args, "max_memory", None) is not None),
@@ -279,8 +319,8 @@ def main(args, doc: dict) -> int:
         if given:
             raise ValueError(
                 f"{flag} does not apply to an inspection sweep ({args.config}: task = "
-                "'inspection'): its chunk is one design point, run in this process, with the "
-                "design's rta; drop it"
+                "'inspection'): its chunk is one design point, with the design's rta (and no "
+                "memory estimate); drop it"
             )
     design = InspectionSweep(doc)
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in design.name)
@@ -294,11 +334,13 @@ def main(args, doc: dict) -> int:
         f"replicate(s) -> {out}"
     )
     name = args.policy or DEFAULT_POLICY_NAME
+    executor = make_executor(args)  # a bad --ray fails before any output
     try:
-        inspection_sweep(design, policy, out, policy_name=name, banner=banner)
+        inspection_sweep(design, policy, out, policy_name=name, banner=banner, executor=executor)
     except KeyboardInterrupt:
-        from jaxsat.sweep.cli import report_interrupt
-
         return report_interrupt(out)
+    finally:
+        if executor is not None:
+            executor.shutdown()
     print(f"wrote {out}")
     return 0

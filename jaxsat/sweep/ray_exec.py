@@ -6,12 +6,14 @@
     table = run_sweep(design, policy, out, executor=executor)
 
 The driver (``run_sweep``) stays the single writer of the resumable table; the workers only
-compute. Each chunk's program (its ``ChunkSpec``, controller and constant leaves) goes into the
-object store once per group; a worker deserializes it on its first chunk of that group and
-keeps it, so ``jax.jit`` compiles it once per worker. Workers are restartable actors: when a
-worker process dies, Ray restarts it and retries its chunks (``max_task_retries``), so every
-run id is written exactly once. Needs the ``ray`` extra: ``pip install -e ".[ray]"``; every
-node needs the same jaxsat and its dependencies installed (docs/sweeps.md).
+compute. Each chunk's program (its ``ChunkSpec``, controller and constant leaves; for a job
+that names its own program, such as an inspection sweep's point, its function and constant
+arguments) goes into the object store once per group; a worker deserializes it on its first
+chunk of that group and keeps it, so ``jax.jit`` compiles it once per worker. Workers are
+restartable actors: when a worker process dies, Ray restarts it and retries its chunks
+(``max_task_retries``), so every run id is written exactly once. Needs the ``ray`` extra:
+``pip install -e ".[ray]"``; every node needs the same jaxsat and its dependencies installed
+(docs/sweeps.md).
 """
 
 from __future__ import annotations
@@ -97,6 +99,13 @@ def _worker_class(ray):
                 spec, controller, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
             )
             return {k: np.asarray(v) for k, v in res.items()}
+
+        def call(self, key: str, shared_box: list, args: tuple) -> dict:
+            """A job that names its own program: shared = (function, constant arguments)."""
+            if key not in self.shared:
+                self.shared[key] = ray.get(shared_box[0])
+            fn, const = self.shared[key]
+            return {k: np.asarray(v) for k, v in fn(*const, *args).items()}
 
     return SweepWorker
 
@@ -219,7 +228,12 @@ class RayExecutor:
             key, box = refs[job.group]
             i = min(range(len(load)), key=load.__getitem__)  # the least busy worker
             load[i] += 1
-            pending[self.workers[i].run.remote(key, box, job.keys, job.batched)] = (job, i)
+            w = self.workers[i]
+            if getattr(job, "args", None) is not None:  # a job with its own program
+                ref = w.call.remote(key, box, job.args)
+            else:  # a chunk of the sweep's program
+                ref = w.run.remote(key, box, job.keys, job.batched)
+            pending[ref] = (job, i)
 
         for job in it:
             submit(job)

@@ -240,14 +240,16 @@ def _newest_loadable(path: Path, log) -> tuple[Path, tuple]:
         cks = list_checkpoints(d)
         if not cks:
             continue
-        first = None
+        first, skipped = None, []
         for _, step_dir in reversed(cks):
             try:
                 params = load_checkpoint(step_dir)
             except CheckpointError as e:
                 first = first or e
-                log(f"policy {path}: checkpoint {step_dir} is damaged ({e}); trying an older one")
+                skipped.append(f"policy {path}: checkpoint {step_dir} is damaged ({e})")
                 continue
+            for line in skipped:  # said only when an older one is used (else: the error)
+                log(line)
             if first is not None:
                 log(f"policy {path}: using checkpoint {step_dir}")
             return step_dir, params
