@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import evaluate
+import jaxsat
 from jaxsat.cli.output import prepare_out
 from jaxsat.training.checkpoints import SHIPPED_POLICY_DIR
 
@@ -65,7 +66,8 @@ def test_rta_params_scenario_keeps_r_c_and_v_c_and_second_run_is_refused(files, 
     man = json.loads((out / "manifest.json").read_text())
     for key in ("command", "jaxsat_version", "git_commit", "policy", "seeds", "plants", "versions"):
         assert key in man
-    assert man["policy"]["sha256"] and Path(man["policy"]["path"]) == SHIPPED_POLICY_DIR.resolve()
+    assert man["policy"]["digest"] == jaxsat.load_policy().digest
+    assert Path(man["policy"]["path"]) == SHIPPED_POLICY_DIR.resolve()
     assert man["versions"]["jax"] and man["versions"]["brax"] and man["cpu"]["model"]
     before = _snapshot(out)
     # the same --out again: refused, first run's files byte-identical

@@ -24,6 +24,7 @@ from jaxsat.cli.output import check_file_target, make_manifest, update_latest, w
 from jaxsat.metrics import format_cell
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.rta.barriers import RTA_PRESETS
+from jaxsat.sweep.inspection import planner_ref
 from jaxsat.tasks.planners import PLANNER_NAMES
 
 __all__ = ["add_inspection_parser", "cmd_inspection", "format_inspection_tables"]
@@ -131,6 +132,9 @@ def cmd_inspection(args) -> int:
             extra={
                 "planners": list(args.planner),
                 "hl_policy": args.hl_policy or "hl_ppo (shipped)",
+                "hl_policy_identity": (
+                    planner_ref(args.hl_policy, planners["ppo"]) if "ppo" in planners else None
+                ),
                 "runs": args.runs,
                 "rta": args.rta,
                 "inspection": {k: getattr(params, k) for k in ("n_points", "n_agents")}

@@ -39,7 +39,7 @@ from jaxsat.sweep.factors import INSPECTION_FACTORS
 from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore
 from jaxsat.tasks.inspection import SUMMARY_METRICS
 
-__all__ = ["InspectionSweep", "inspection_sweep", "main"]
+__all__ = ["InspectionSweep", "inspection_sweep", "main", "planner_ref"]
 
 _KEYS = ("name", "task", "plant", "rta", "seed", "replicates", "design", "samples", "factors")
 
@@ -139,7 +139,7 @@ def _int(what, v, lo=1, hi=2**31 - 1):
         raise ValueError(str(e).replace("sweep design:", "inspection sweep:")) from None
 
 
-def _planner_ref(name: str | None, planner) -> dict:
+def planner_ref(name: str | None, planner) -> dict:
     """The HL planner's identity: SHA-256 of its weights (name, dtype, shape, bytes) and its
     keep-out radius (``jaxsat.identity`` record)."""
     import jax
@@ -220,7 +220,7 @@ def inspection_sweep(
         "task": "inspection",
         "fingerprint": design.fingerprint(),
         "policy": policy_ref(policy, policy_name),
-        "hl_policy": None if hl is None else _planner_ref(hl_policy, hl),
+        "hl_policy": None if hl is None else planner_ref(hl_policy, hl),
         "columns": cols,
         "chunk": R,
         "design": design.doc,
