@@ -83,6 +83,18 @@ def _worker_class(ray):
             compile_cache.configure()
             quiet_brax_import()
             self.shared = {}
+            self.job = None  # the map() call the cached programs belong to
+
+        def _shared(self, key: str, shared_box: list):
+            """A group's payload, fetched once per map() call (a key is "<call>:<group>"): a
+            new call drops the last one's, so two sweeps never share a group's program."""
+            job = key.split(":", 1)[0]
+            if job != self.job:
+                self.shared.clear()
+                self.job = job
+            if key not in self.shared:
+                self.shared[key] = ray.get(shared_box[0])
+            return self.shared[key]
 
         def pid(self) -> int:
             return os.getpid()
@@ -92,9 +104,7 @@ def _worker_class(ray):
 
             from jaxsat.sweep.program import _chunk_program
 
-            if key not in self.shared:
-                self.shared[key] = ray.get(shared_box[0])
-            spec, controller, const = self.shared[key]
+            spec, controller, const = self._shared(key, shared_box)
             res = _chunk_program(
                 spec, controller, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
             )
@@ -102,9 +112,7 @@ def _worker_class(ray):
 
         def call(self, key: str, shared_box: list, args: tuple) -> dict:
             """A job that names its own program: shared = (function, constant arguments)."""
-            if key not in self.shared:
-                self.shared[key] = ray.get(shared_box[0])
-            fn, const = self.shared[key]
+            fn, const = self._shared(key, shared_box)
             return {k: np.asarray(v) for k, v in fn(*const, *args).items()}
 
     return SweepWorker
@@ -137,7 +145,6 @@ class RayExecutor:
         self.ray = None
         self.workers = []
         self._started = False
-        self._session = uuid.uuid4().hex[:8]
 
     # lifecycle -------------------------------------------------------------------------------
     def start(self):
@@ -216,6 +223,7 @@ class RayExecutor:
         as chunks complete (not in order: the driver writes each chunk under its own seq)."""
         self.start()
         ray = self.ray
+        call = uuid.uuid4().hex[:12]  # this call's keys: groups of another sweep never match
         refs = {}  # group index -> (key, [ObjectRef]) of its shared program
         pending = {}  # ObjectRef -> (job, worker index)
         load = [0] * len(self.workers)  # chunks queued per worker
@@ -223,7 +231,7 @@ class RayExecutor:
 
         def submit(job):
             if job.group not in refs:
-                key = f"{self._session}:{job.group}"
+                key = f"{call}:{job.group}"
                 refs[job.group] = (key, [ray.put(job.shared)])
             key, box = refs[job.group]
             i = min(range(len(load)), key=load.__getitem__)  # the least busy worker
