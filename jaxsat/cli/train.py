@@ -259,7 +259,9 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
         if args.timesteps is None:
             cfg = PPOConfig.from_json(saved)
     export_dir = args.export if args.export is not None else Path(run_dir) / "policy"
-    if (msg := export_dir_error(export_dir, args.overwrite, args.export is None)) is not None:
+    own = Path(run_dir) / "policy"  # the run's own export: a resumed run replaces it
+    mine = os.path.realpath(export_dir) == os.path.realpath(own)
+    if (msg := export_dir_error(export_dir, args.overwrite, mine)) is not None:
         _fail(parser, msg)
     env_over = {
         "eta": args.eta,

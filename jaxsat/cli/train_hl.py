@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
 import time
@@ -165,7 +166,8 @@ def _plan(p, args):
         if run.exists() and any(run.iterdir()):
             p.error(f"--out {run} is not empty (use --resume {run} to continue it)")
     export = args.export if args.export is not None else run / "policy"
-    if (msg := export_dir_error(export, args.overwrite, args.export is None)) is not None:
+    mine = os.path.realpath(export) == os.path.realpath(run / "policy")  # the run's own
+    if (msg := export_dir_error(export, args.overwrite, mine)) is not None:
         p.error(msg)
     return cfg, run, seed, saved, export
 
