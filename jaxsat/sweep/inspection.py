@@ -269,7 +269,6 @@ def inspection_sweep(
                         group=0, seq=i, shared=shared, args=args, missing=missing, point=p
                     )
 
-        k = 0
         for job, res in (executor or _InProcess()).map(jobs()):
             i, missing = job.seq, job.missing
             ids = np.arange(i * R, (i + 1) * R, dtype=np.int64)
@@ -292,7 +291,6 @@ def inspection_sweep(
                         "kept: make room or fix the permissions and rerun the same command"
                     ) from None
             done.update(int(j) for j in ids[missing])
-            k += 1
             log(
                 f"[point {i + 1}/{len(points)}, {len(done):,}/{len(points) * R:,} runs] "
                 f"{job.point}: coverage time {float(np.mean(res['coverage_time_s'])):.1f} s "

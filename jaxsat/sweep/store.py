@@ -208,7 +208,7 @@ class CSVStore(_Store):
                 f.truncate(len(data))
             lines = data.splitlines(keepends=True)
             first: dict[int, bytes] = {}
-            keep = lines[:1]
+            keep, dups = lines[:1], 0
             for ln in lines[1:]:
                 if not ln.strip():
                     continue
@@ -224,8 +224,10 @@ class CSVStore(_Store):
                     keep.append(ln)
                 elif first[key] != ln:
                     raise ValueError(_conflict(self.path, key))
-            if len(keep) < len(lines):
-                self.repaired = len(lines) - len(keep)
+                else:
+                    dups += 1
+            if len(keep) < len(lines):  # duplicates (and blank lines) dropped
+                self.repaired = dups
                 f.seek(0)  # in place: the file's own lock (its inode) stays the same
                 f.write(b"".join(keep))
                 f.truncate()
