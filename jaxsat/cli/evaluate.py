@@ -97,7 +97,7 @@ def cmd_run(args) -> int:
     manifest = make_manifest(
         command=_argv_line(args),
         argv=args._argv,
-        policy=args.policy,
+        policy=(args.policy, policy),
         seeds={"monte_carlo": args.seed, "baseline": args.seed},
         plants=_plant_presets(args.plants),
         extra={
@@ -348,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("config", help="rare-event config (.toml/.yaml/.json; docs/rare.md)")
     q.add_argument("--json", default=None, metavar="OUT", help="write the result here")
     q.add_argument("--figure", default=None, metavar="PNG", help="draw the result here")
+    q.add_argument(
+        "--overwrite", action="store_true", help="allow replacing an existing --json or --figure"
+    )
     q.add_argument(
         "--out",
         default=None,

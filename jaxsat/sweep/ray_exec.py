@@ -6,12 +6,14 @@
     table = run_sweep(design, policy, out, executor=executor)
 
 The driver (``run_sweep``) stays the single writer of the resumable table; the workers only
-compute. Each chunk's program (its ``ChunkSpec``, controller and constant leaves) goes into the
-object store once per group; a worker deserializes it on its first chunk of that group and
-keeps it, so ``jax.jit`` compiles it once per worker. Workers are restartable actors: when a
-worker process dies, Ray restarts it and retries its chunks (``max_task_retries``), so every
-run id is written exactly once. Needs the ``ray`` extra: ``pip install -e ".[ray]"``; every
-node needs the same jaxsat and its dependencies installed (docs/sweeps.md).
+compute. Each chunk's program (its ``ChunkSpec``, controller and constant leaves; for a job
+that names its own program, such as an inspection sweep's point, its function and constant
+arguments) goes into the object store once per group; a worker deserializes it on its first
+chunk of that group and keeps it, so ``jax.jit`` compiles it once per worker. Workers are
+restartable actors: when a worker process dies, Ray restarts it and retries its chunks
+(``max_task_retries``), so every run id is written exactly once. Needs the ``ray`` extra:
+``pip install -e ".[ray]"``; every node needs the same jaxsat and its dependencies installed
+(docs/sweeps.md).
 """
 
 from __future__ import annotations
@@ -81,6 +83,18 @@ def _worker_class(ray):
             compile_cache.configure()
             quiet_brax_import()
             self.shared = {}
+            self.job = None  # the map() call the cached programs belong to
+
+        def _shared(self, key: str, shared_box: list):
+            """A group's payload, fetched once per map() call (a key is "<call>:<group>"): a
+            new call drops the last one's, so two sweeps never share a group's program."""
+            job = key.split(":", 1)[0]
+            if job != self.job:
+                self.shared.clear()
+                self.job = job
+            if key not in self.shared:
+                self.shared[key] = ray.get(shared_box[0])
+            return self.shared[key]
 
         def pid(self) -> int:
             return os.getpid()
@@ -90,13 +104,16 @@ def _worker_class(ray):
 
             from jaxsat.sweep.program import _chunk_program
 
-            if key not in self.shared:
-                self.shared[key] = ray.get(shared_box[0])
-            spec, driver, const = self.shared[key]
+            spec, driver, const = self._shared(key, shared_box)
             res = _chunk_program(
                 spec, driver, const, jnp.asarray(keys), [jnp.asarray(a) for a in batched]
             )
             return {k: np.asarray(v) for k, v in res.items()}
+
+        def call(self, key: str, shared_box: list, args: tuple) -> dict:
+            """A job that names its own program: shared = (function, constant arguments)."""
+            fn, const = self._shared(key, shared_box)
+            return {k: np.asarray(v) for k, v in fn(*const, *args).items()}
 
     return SweepWorker
 
@@ -128,7 +145,6 @@ class RayExecutor:
         self.ray = None
         self.workers = []
         self._started = False
-        self._session = uuid.uuid4().hex[:8]
 
     # lifecycle -------------------------------------------------------------------------------
     def start(self):
@@ -207,6 +223,7 @@ class RayExecutor:
         as chunks complete (not in order: the driver writes each chunk under its own seq)."""
         self.start()
         ray = self.ray
+        call = uuid.uuid4().hex[:12]  # this call's keys: groups of another sweep never match
         refs = {}  # group index -> (key, [ObjectRef]) of its shared program
         pending = {}  # ObjectRef -> (job, worker index)
         load = [0] * len(self.workers)  # chunks queued per worker
@@ -214,12 +231,17 @@ class RayExecutor:
 
         def submit(job):
             if job.group not in refs:
-                key = f"{self._session}:{job.group}"
+                key = f"{call}:{job.group}"
                 refs[job.group] = (key, [ray.put(job.shared)])
             key, box = refs[job.group]
             i = min(range(len(load)), key=load.__getitem__)  # the least busy worker
             load[i] += 1
-            pending[self.workers[i].run.remote(key, box, job.keys, job.batched)] = (job, i)
+            w = self.workers[i]
+            if getattr(job, "args", None) is not None:  # a job with its own program
+                ref = w.call.remote(key, box, job.args)
+            else:  # a chunk of the sweep's program
+                ref = w.run.remote(key, box, job.keys, job.batched)
+            pending[ref] = (job, i)
 
         for job in it:
             submit(job)
