@@ -16,7 +16,7 @@ def _starting(signum, frame):  # Ctrl-C while the program is still importing
 
 if __name__ == "__main__":  # not when imported (tests import this file)
     signal.signal(signal.SIGINT, _starting)
-    from jaxsat.cli.entry import prepare_process
+    from jaxsat.compile_cache import prepare_process
 
     prepare_process()  # before jax is imported
 

@@ -7,7 +7,7 @@ The program is ``jaxsat.cli.train`` (installed as ``jaxsat-train``); this file o
 import sys
 
 try:
-    from jaxsat.cli.entry import prepare_process
+    from jaxsat.compile_cache import prepare_process
 
     prepare_process()  # before jax is imported
     from jaxsat.cli.train import main

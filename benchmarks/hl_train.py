@@ -61,7 +61,7 @@ def main(argv=None) -> int:
         print(f"run {args.run}")
         print(report(hist, info["wall_s"], info["config"]))
         return 0
-    from jaxsat.cli.train import configure_process
+    from jaxsat.cli.training_process import configure_process
 
     configure_process()
     import jax

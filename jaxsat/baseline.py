@@ -18,7 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsat.envs import WaypointEnv, WaypointParams
+from jaxsat.experiment import run_scenario
+from jaxsat.loop import Controller
 from jaxsat.paper import TRAINING_BASELINE
+from jaxsat.plants.cw import CWPlant
+from jaxsat.policy import check_policy_constants
 from jaxsat.rollout import episode_summaries, rollout_episodes
 from jaxsat.scenarios import EXP1_STRAIGHT_M, EXPERIMENTS
 
@@ -41,7 +45,6 @@ def _stats(x: np.ndarray) -> tuple[float, float]:
 def baseline_params(policy, params: WaypointParams | None = None) -> WaypointParams:
     """The env parameters to run `policy` in: `params` (checked against the constants the
     policy records; ValueError naming the first that differs) or the defaults at them."""
-    from jaxsat.training.policy import check_policy_constants
 
     trained = getattr(policy, "controller", None)
     if params is None:
@@ -201,9 +204,6 @@ def exp1_legs(policy, params: WaypointParams | None = None):
     targets_reached, peak_speed, time_s, distance_m, delta_v. Float64 when JAX's x64 mode
     is on, else float32 (training runs without it).
     """
-    from jaxsat.experiment import run_scenario
-    from jaxsat.loop import Controller
-    from jaxsat.plants.cw import CWPlant
 
     params = baseline_params(policy, params)
     sc = EXPERIMENTS["exp1"].replace(

@@ -20,6 +20,8 @@ from __future__ import annotations
 import os
 import re
 
+from jaxsat.loop import horizon_steps
+
 __all__ = [
     "MAX_LOOP_COUNT",
     "default_max_memory",
@@ -118,7 +120,6 @@ def plant_substeps(plant) -> int:
 def check_scenario_job(scenario, plant, runs: int, figure_runs: int, max_memory: int, what: str):
     """Refuse `runs` runs of a scenario (and a trajectory of `figure_runs` runs, 0: none) that
     would exceed max_memory bytes or MAX_LOOP_COUNT, before anything compiles."""
-    from jaxsat.loop import horizon_steps
 
     steps = horizon_steps(scenario.horizon_s, plant.dt)
     A = scenario.n_agents

@@ -48,6 +48,7 @@ __all__ = [
     "cpu_key",
     "default_cache_dir",
     "package_version",
+    "prepare_process",
     "resolve_cache_dir",
     "seal_new_entries",
     "verify_entries",
@@ -58,6 +59,16 @@ CACHE_ROOT = Path(os.path.expanduser("~")) / ".cache" / "jaxsat" / "xla"
 #: The environment variable naming another root ('' turns the cache off).
 ENV_VAR = "JAXSAT_CACHE_DIR"
 _JAX_VAR = "JAX_COMPILATION_CACHE_DIR"
+
+
+def prepare_process(environ=os.environ) -> None:
+    """Before jax is imported: XLA's C++ log threshold to FATAL unless TF_CPP_MIN_LOG_LEVEL is
+    set. XLA:CPU prints two ``Loading XLA:CPU AOT result ... could lead to execution errors
+    such as SIGILL`` lines for every program it loads from the persistent compilation cache on
+    CPUs whose tuning features (``+prefer-no-gather``) it does not find in the host's feature
+    list, the same machine included; the cache folder is per CPU (``jaxsat.compile_cache``),
+    so these are never real mismatches. XLA's errors still reach Python as exceptions."""
+    environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 
 def cpu_description() -> dict[str, str]:

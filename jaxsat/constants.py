@@ -27,6 +27,8 @@ __all__ = [
     "ACCEPTANCE_RADIUS",
     "WAYPOINT_TIMEOUT",
     "POSITION_BOUND",
+    "RTA_PRESET_NAMES",
+    "RTA_SETTINGS",
 ]
 
 # --- Earth (EGM96) ---------------------------------------------------------------------------
@@ -59,3 +61,7 @@ A_C = 1.732  #: m/s^2, acceleration limit
 ACCEPTANCE_RADIUS = 15.0  #: m, a waypoint counts as reached within this distance
 WAYPOINT_TIMEOUT = 500.0  #: s, a waypoint task (and a training episode) ends after this long
 POSITION_BOUND = 1500.0  #: m, the box every start and goal lies in (training: out of bounds)
+
+# --- the RTA filter: one spelling in every command, config and file -----------------------------
+RTA_PRESET_NAMES = ("pure", "default", "robust")  #: the paper's filter, ours, the robust one
+RTA_SETTINGS = ("off", *RTA_PRESET_NAMES)  #: "off" (no filter) or a preset

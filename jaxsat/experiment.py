@@ -19,16 +19,20 @@ import jax
 import numpy as np
 
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
+from jaxsat.metrics import summarize as _summarize
 from jaxsat.plants.base import Plant
 from jaxsat.plants.registry import make_plant as make_preset
+from jaxsat.policy import check_policy_constants
+from jaxsat.rta import RTAFilter
 from jaxsat.rta.presets import rta_params
 from jaxsat.scenarios import Scenario
+from jaxsat.sharding import pad_batch, padded_size, shard_batch, shard_map_batch
 from jaxsat.tasks.waypoints import WaypointTask, run_batch, task_from_arrays
 
 __all__ = [
-    "RunConfig",
     "make_plant",
     "make_filter",
+    "with_rta_setting",
     "scenario_task",
     "controller_for",
     "run_scenario",
@@ -54,9 +58,6 @@ METRICS = (
 #: plant's between-tick envelope; on the CPS plant the tick-end state is the fed-back one).
 REPORTED = METRICS + ("max_speed_tick",)
 
-#: Controller-side constants shared by every plant (kept under its former name).
-RunConfig = Controller
-
 
 def make_plant(scenario: Scenario, **overrides) -> Plant:
     """The registry preset a scenario names (its agents' ``emulated`` flags for cps); keyword
@@ -67,6 +68,12 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
     )
 
 
+def with_rta_setting(scenario: Scenario, setting: str | None) -> Scenario:
+    """The scenario under a command's RTA setting (``jaxsat.constants.RTA_SETTINGS``): "off"
+    turns its filter off; a preset or None keeps it (``make_filter`` takes the preset)."""
+    return scenario.replace(rta=False) if setting == "off" else scenario
+
+
 def make_filter(scenario: Scenario, preset: str | None = None, plant=None, **params):
     """The RTA filter of the scenario (None when its RTA is off): `preset` (default: the
     scenario file's ``[rta_params] preset``, else "default") with the scenario's
@@ -74,7 +81,6 @@ def make_filter(scenario: Scenario, preset: str | None = None, plant=None, **par
     robust preset is fitted to `plant` (default the scenario's) by ``rta_params``."""
     if not scenario.rta:
         return None
-    from jaxsat.rta import RTAFilter
 
     name, fields = scenario.rta_settings()
     name = preset or name
@@ -89,7 +95,6 @@ def controller_for(policy, plant, config: Controller | None = None) -> Controlle
     policy's own f_c and observation scale (a ``LoadedPolicy`` records them; else the
     defaults). Refuses (ValueError) a policy trained with another f_c, observation scale,
     mass or control period than these and the plant's."""
-    from jaxsat.training.policy import check_policy_constants
 
     trained = getattr(policy, "controller", None)
     if config is None:
@@ -133,8 +138,6 @@ def _run_batch_program(
         return run_batch(loop, task, keys, num_steps, trajectory)
 
     if mesh is not None:  # each device runs its slice of the runs (see jaxsat.sharding)
-        from jaxsat.sharding import shard_map_batch
-
         batch = shard_map_batch(batch, mesh, n_batched=1, n_replicated=2)
     return batch(keys, loop, task)
 
@@ -185,8 +188,6 @@ def run_scenario(
     num_steps = horizon_steps(scenario.horizon_s, plant.dt)
     n_keys = keys.shape[0]
     if mesh is not None:
-        from jaxsat.sharding import pad_batch, padded_size, shard_batch
-
         keys = shard_batch(pad_batch(np.asarray(keys), padded_size(n_keys, mesh)), mesh)
     loop = ClosedLoop(plant, policy=policy, rta=rta, controller=config)
     summary, traj = _run_batch(
@@ -217,6 +218,5 @@ def run_scenario_drawn(
 
 def summarize(result: dict[str, Any], names=REPORTED) -> dict[str, Any]:
     """Per-metric mean, sd, min, max, non-finite and run counts: ``jaxsat.metrics.summarize``."""
-    from jaxsat.metrics import summarize as _summarize
 
     return _summarize(result, names)

@@ -1,7 +1,7 @@
 """What a resumable output was made with: the policy, by its content digest and the name given.
 
 ``policy_ref(policy, name)`` is the record every manifest keeps (``{"name", "digest"}``; the
-digest is ``LoadedPolicy.digest``, ``jaxsat.training.policy.policy_digest``: one SHA-256 of the
+digest is ``LoadedPolicy.digest``, ``jaxsat.policy.policy_digest``: one SHA-256 of the
 weights, the network and the controller constants, the same whether the policy was named by a
 shipped name, a policy folder, a training run folder or a checkpoint). ``check_same_policy``
 refuses to continue an output under another policy, in one line naming both. Plain Python.

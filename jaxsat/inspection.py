@@ -19,8 +19,11 @@ import numpy as np
 
 from jaxsat.experiment import controller_for, run_keys
 from jaxsat.loop import ClosedLoop, horizon_steps
+from jaxsat.metrics import summarize
 from jaxsat.plants.registry import make_plant
+from jaxsat.rta import RTAFilter
 from jaxsat.rta.presets import rta_params
+from jaxsat.tasks.hl_export import load_hl_policy
 from jaxsat.tasks.inspection import SUMMARY_METRICS, InspectionParams, run_batch
 from jaxsat.tasks.planners import PLANNER_NAMES, AssignPlanner, GreedyPlanner
 
@@ -45,8 +48,6 @@ def make_planner(name: str, policy: str | None = None):
     if name == "assign":
         return AssignPlanner()
     if name == "ppo":
-        from jaxsat.training.hl_export import load_hl_policy
-
         return load_hl_policy(policy)
     raise ValueError(f"unknown planner {name!r}; planners: {', '.join(PLANNER_NAMES)}")
 
@@ -55,7 +56,6 @@ def make_inspection_filter(plant, preset: str | None = "default"):
     """The RTA filter of an inspection run (None: RTA off), fitted to the plant (robust)."""
     if preset is None:
         return None
-    from jaxsat.rta import RTAFilter
 
     return RTAFilter(rta_params(plant, preset))
 
@@ -120,6 +120,5 @@ def run_inspection_batch(
 
 def summarize_inspection(result: dict[str, Any]) -> dict[str, Any]:
     """Per-metric summaries (``jaxsat.metrics.summarize``) of an inspection batch."""
-    from jaxsat.metrics import summarize
 
     return summarize(result, REPORTED)

@@ -164,7 +164,7 @@ class ClosedLoop:
     optional RTA filter ``(meas, acc, nominal, n) -> (thrust, RTAInfo)`` and the controller
     constants, composed into one step (see the module docstring).
 
-    The policy is data: a pytree policy (``jaxsat.training.policy.LoadedPolicy``: static
+    The policy is data: a pytree policy (``jaxsat.policy.LoadedPolicy``: static
     apply function, weights as leaves) runs every policy of one network in one program; a plain
     function is wrapped in ``FunctionPolicy`` (structure)."""
 

@@ -37,6 +37,7 @@ from jaxsat.constants import (
 from jaxsat.loop import MAX_STEPS
 from jaxsat.params import normalize_field
 from jaxsat.plants.registry import PLANT_NAMES
+from jaxsat.rta import RTAParams
 from jaxsat.rta.barriers import RTA_PRESETS  # preset names of [rta_params]
 from jaxsat.validation import (
     check_bool,
@@ -170,8 +171,6 @@ class Scenario:
         names; the values are validated by RTAParams)."""
         import dataclasses as dc
 
-        from jaxsat.rta import RTAParams
-
         cfg = dict(self.rta_config)
         name = cfg.pop("preset", "default")
         if name not in RTA_PRESETS:
@@ -187,7 +186,6 @@ class Scenario:
     def rta_params(self):
         """The RTAParams of this scenario's filter (``rta_settings``; the robust preset at its
         defaults: ``jaxsat.experiment.make_filter`` fits it to the plant's timing)."""
-        from jaxsat.rta import RTAParams
 
         name, cfg = self.rta_settings()
         return RTAParams.preset(name, **cfg)

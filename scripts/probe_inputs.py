@@ -45,7 +45,7 @@ _PERTURB = '[perturb.start_offset_x]\ndist = "normal"\nmean = 0.0\nsd = 10.0\n'
 
 _SW = 'name = "p"\nscenario = "exp1"\n[factors]\nplant = ["cw"]\n'
 _INSP = (
-    'name = "q"\ntask = "inspection"\nplant = "cw"\nrta = "none"\nreplicates = 2\n'
+    'name = "q"\ntask = "inspection"\nplant = "cw"\nrta = "off"\nreplicates = 2\n'
     "[factors]\nn_points = [6]\nn_agents = [2]\nsemi_axis_x = [120.0]\nsemi_axis_y = [150.0]\n"
     "semi_axis_z = [120.0]\nhorizon = [1500.0]\nneighbours = [2]\n"
 )
@@ -64,7 +64,7 @@ _SMOKE = ["train.py", "--preset", "smoke", "--out", "run", "--final-episodes", "
 _HL_RUN = {  # an HL run directory made with another LL policy (its recorded identity)
     "hl/hl_run.json": json.dumps(
         {
-            "config": {"iterations": 1, "episodes": 2, "plant": "cw", "rta": "none", "hidden": [8]},
+            "config": {"iterations": 1, "episodes": 2, "plant": "cw", "rta": "off", "hidden": [8]},
             "seed": 0,
             "iteration": 1,
             "wall_s": 1.0,

@@ -148,8 +148,8 @@ def test_tree_where_selects_per_leading_index():
 
 def test_runner_adopts_the_policys_controller_and_refuses_other_physics():
     from jaxsat.experiment import controller_for, run_scenario
+    from jaxsat.policy import ControllerConstants, LoadedPolicy
     from jaxsat.scenarios import experiment
-    from jaxsat.training.policy import ControllerConstants, LoadedPolicy
 
     def fn(obs):
         return jnp.zeros(obs.shape[:-1] + (3,))
@@ -170,7 +170,7 @@ def test_runner_adopts_the_policys_controller_and_refuses_other_physics():
 def test_baseline_runs_a_policy_at_its_trained_constants():
     from jaxsat.baseline import baseline_params
     from jaxsat.envs import WaypointParams
-    from jaxsat.training.policy import ControllerConstants, LoadedPolicy
+    from jaxsat.policy import ControllerConstants, LoadedPolicy
 
     pol = LoadedPolicy(lambda o: o[..., :3], ControllerConstants(f_c=2.0, mass=3.0))
     p = baseline_params(pol)

@@ -432,7 +432,7 @@ def test_a_policy_is_validated_at_load(tmp_path, how, needle):
 
 
 def test_controller_constants_are_typed_strictly():
-    from jaxsat.training.policy import ControllerConstants
+    from jaxsat.policy import ControllerConstants
 
     assert ControllerConstants.of({"f_c": 2}).f_c == 2.0
     for bad in ({"f_c": "2"}, {"mass": True}, {"dt": float("nan")}, {"obs_position_scale": -1}):

@@ -225,7 +225,7 @@ def test_gae_matches_a_loop_reference():
 
 
 def test_hl_export_load_roundtrip(tmp_path):
-    from jaxsat.training.hl_export import export_hl_policy, load_hl_policy
+    from jaxsat.tasks.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.training.hl_ppo import init_network
 
     net = init_network(jax.random.PRNGKey(4), (8, 8))
@@ -239,7 +239,7 @@ def test_hl_export_load_roundtrip(tmp_path):
 
 
 def test_shipped_hl_policy_loads():
-    from jaxsat.training.hl_export import SHIPPED_HL, load_hl_policy
+    from jaxsat.tasks.hl_export import SHIPPED_HL, load_hl_policy
 
     pl = load_hl_policy()
     meta = json.loads((SHIPPED_HL / "policy.json").read_text())
@@ -281,7 +281,7 @@ def test_inspection_sweep_validates_writes_and_resumes(tmp_path, small_runs, ll_
     from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
     from jaxsat.sweep.store import read_results
 
-    base = {"name": "t", "task": "inspection", "plant": "cw", "rta": "none", "replicates": 2}
+    base = {"name": "t", "task": "inspection", "plant": "cw", "rta": "off", "replicates": 2}
     with pytest.raises(ValueError, match="unknown sweep factor 'agents'"):
         InspectionSweep({**base, "factors": {"agents": [1, 2]}})
     with pytest.raises(ValueError, match=r"n_agents = 7.*n_agents must be an integer in \[1, 6\]"):

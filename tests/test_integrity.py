@@ -155,7 +155,7 @@ def test_a_training_resume_under_another_warm_start_policy_is_refused(tmp_path):
 def test_an_hl_training_resume_under_another_ll_policy_is_refused(tmp_path, policies):
     from jaxsat.training.hl_ppo import CKPT, RUN, HLConfig, train_hl
 
-    cfg = HLConfig(iterations=1, episodes=2, plant="cw", rta="none")
+    cfg = HLConfig(iterations=1, episodes=2, plant="cw", rta="off")
     run = tmp_path / "hl"
     run.mkdir()
     rec = policy_ref(policies["ll_ppo_clean"], "ll_ppo_clean")
@@ -358,7 +358,7 @@ def test_train_hl_errors_are_one_line_before_training(tmp_path, capsys):
 def test_hl_policy_errors_name_the_file(tmp_path):
     import shutil
 
-    from jaxsat.training.hl_export import SHIPPED_HL, load_hl_policy
+    from jaxsat.tasks.hl_export import SHIPPED_HL, load_hl_policy
 
     p = tmp_path / "hl"
     shutil.copytree(SHIPPED_HL, p)

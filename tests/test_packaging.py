@@ -115,7 +115,7 @@ def test_compile_cache_writes_to_the_cpu_folder_only(tmp_path):
     """An entry point's configure() caches every program under <root>/<cpu-key> and nowhere
     else; a fresh process then compiles nothing new; --no-cache (enabled=False) writes none."""
     code = (
-        "import sys; from jaxsat.cli.entry import prepare_process; prepare_process(); "
+        "import sys; from jaxsat.compile_cache import prepare_process; prepare_process(); "
         "import jax; from jaxsat import compile_cache as c; "
         "c.configure(enabled=sys.argv[1] == 'on'); "
         "print(int(jax.jit(lambda x: x * 3 + 1)(2)))"

@@ -132,7 +132,7 @@ def test_an_inspection_sweep_on_ray_equals_the_in_process_one(cluster, tmp_path)
 
     small = {"n_points": [6], "n_agents": [2], "semi_axis_y": [150.0], "semi_axis_z": [120.0]}
     small |= {"horizon": [1500.0], "neighbours": [2], "semi_axis_x": [110.0, 130.0]}
-    doc = {"name": "ri", "task": "inspection", "plant": "cw", "rta": "none", "replicates": 2}
+    doc = {"name": "ri", "task": "inspection", "plant": "cw", "rta": "off", "replicates": 2}
     d = InspectionSweep({**doc, "factors": small})
     policy = jaxsat.load_policy()
     local = inspection_sweep(d, policy, None, log=lambda s: None)

@@ -387,7 +387,7 @@ def test_one_run_sweep_exits_0_with_its_figure(evaluate, tmp_path):
     ],
 )
 def test_figure_failure_after_a_complete_table_warns_once_and_exits_0(evaluate, tmp_path, exc):
-    import jaxsat.sweep.cli as cli
+    import jaxsat.cli.sweep as cli
 
     seen = []
 
@@ -434,7 +434,7 @@ def test_non_finite_results_exit_3_naming_the_metric(evaluate, tmp_path):
 
 
 def test_interrupted_sweep_exits_130_saying_how_to_resume(evaluate, tmp_path):
-    import jaxsat.sweep.cli as cli
+    import jaxsat.cli.sweep as cli
 
     def interrupted(*a, **kw):
         raise KeyboardInterrupt

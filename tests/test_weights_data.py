@@ -16,9 +16,9 @@ from jaxsat.experiment import run_scenario
 from jaxsat.loop import ClosedLoop, FunctionPolicy, as_policy
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.registry import make_plant
+from jaxsat.policy import LoadedPolicy
 from jaxsat.rta.presets import plant_timing
 from jaxsat.scenarios import experiment as paper_experiment
-from jaxsat.training.policy import LoadedPolicy
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,8 @@ from jaxsat.cli.output import (
     update_latest,
     write_manifest,
 )
+from jaxsat.constants import RTA_SETTINGS
 from jaxsat.identity import DEFAULT_POLICY_NAME, policy_ref
-from jaxsat.rta.barriers import RTA_PRESETS
 
 
 def _num(v, sig=4) -> str:
@@ -43,10 +43,10 @@ def _num(v, sig=4) -> str:
 
 def cmd_baseline(args) -> int:
     check_file_target(args.json, args.overwrite)
-    import jaxsat
     from jaxsat.baseline import exp1_legs, format_baseline, run_baseline
+    from jaxsat.training.checkpoints import load_policy
 
-    policy = jaxsat.load_policy(args.policy)
+    policy = load_policy(args.policy)
     from jaxsat.bounds import BASELINE_TRIAL_BYTES, check_memory
 
     need = args.trials * BASELINE_TRIAL_BYTES
@@ -127,20 +127,21 @@ def format_scenario_table(summary: dict, scenario) -> str:
 def cmd_scenario(args) -> int:
     check_file_target(args.json, args.overwrite)
     check_file_target(args.figure, args.overwrite, "--figure")
-    from jaxsat.scenarios import load_scenario
-
-    sc = load_scenario(args.file)  # bad files fail here, before anything compiles
-    import jaxsat
     from jaxsat.experiment import (
         make_filter,
         make_plant,
         run_scenario,
         run_scenario_drawn,
         summarize,
+        with_rta_setting,
     )
-    from jaxsat.report.figures import plot_run
+    from jaxsat.scenarios import load_scenario
 
-    policy = jaxsat.load_policy(args.policy)
+    sc = with_rta_setting(load_scenario(args.file), args.rta)  # bad files fail here
+    from jaxsat.report.figures import plot_run
+    from jaxsat.training.checkpoints import load_policy
+
+    policy = load_policy(args.policy)
     from jaxsat.bounds import check_scenario_job
 
     figure_runs = min(args.runs, args.figure_runs) if (not args.no_figures or args.figure) else 0
@@ -227,7 +228,7 @@ def _scenario_plant(sc):
 
 def cmd_sweep(args) -> int:
     """The sweep's own CLI (it reports an interrupt itself: finished chunks are kept)."""
-    from jaxsat.sweep import main as sweep_main
+    from jaxsat.cli.sweep import main as sweep_main
 
     return sweep_main(args)
 
@@ -253,18 +254,18 @@ def add_ray_options(p) -> None:
 
 
 def cmd_rare(args) -> int:
-    from jaxsat.rare.cli import main as rare_main
+    from jaxsat.cli.rare import main as rare_main
 
     return rare_main(args)
 
 
 def add_rta_option(p) -> None:
-    """--rta pure|default|robust: the filter preset where the RTA is on."""
+    """--rta off|pure|default|robust: no filter, or the filter preset where the RTA is on."""
     p.add_argument(
         "--rta",
-        choices=RTA_PRESETS,
+        choices=RTA_SETTINGS,
         default=None,
-        help="RTA filter preset where the RTA is on: pure (the paper's), default, robust "
-        "(latency-aware, recoverable set, model-error margins; docs/rta.md); default: a "
-        "scenario file's [rta_params] preset, else default",
+        help="off (no filter), or the RTA filter preset where the RTA is on: pure (the "
+        "paper's), default, robust (latency-aware, recoverable set, model-error margins; "
+        "docs/rta.md); default: a scenario file's [rta_params] preset, else default",
     )

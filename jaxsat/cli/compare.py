@@ -73,12 +73,12 @@ def format_baseline_compare(results: dict[str, dict]) -> str:
 
 
 def _compare_baseline(args) -> int:
-    import jaxsat
     from jaxsat.baseline import run_baseline
+    from jaxsat.training.checkpoints import load_policy
 
     check_file_target(args.json, args.overwrite)
     out = {}
-    loaded = [jaxsat.load_policy(p) for p in args.policies]  # every one before any compute
+    loaded = [load_policy(p) for p in args.policies]  # every one before any compute
     for label, path, policy in zip(_labels(args.policies), args.policies, loaded, strict=True):
         t0 = time.perf_counter()
         out[label] = run_baseline(policy, trials=args.trials, seed=args.seed)
@@ -93,15 +93,15 @@ def _compare_baseline(args) -> int:
 
 
 def _compare_run(args) -> int:
-    import jaxsat
     from jaxsat.baseline import run_baseline
-    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize
+    from jaxsat.experiment import make_filter, make_plant, run_scenario, summarize, with_rta_setting
     from jaxsat.report.tables import format_compare_table
     from jaxsat.scenarios import experiment
+    from jaxsat.training.checkpoints import load_policy
 
     check_file_target(args.json, args.overwrite)
     labels = _labels(args.policies)
-    loaded = [jaxsat.load_policy(p) for p in args.policies]  # every one before any output
+    loaded = [load_policy(p) for p in args.policies]  # every one before any output
     out, root = _folder(args, "compare")
     manifest = make_manifest(
         command=_argv_line(args),
@@ -122,7 +122,7 @@ def _compare_run(args) -> int:
             results["exp1"][label]["baseline"] = baseline_metrics(base)
         for e in args.experiments:
             for p in args.plants:
-                sc = experiment(e, p)
+                sc = with_rta_setting(experiment(e, p), args.rta)
                 runs = 1 if p == "cw" else args.runs
                 plant = make_plant(sc)
                 rta = make_filter(sc, args.rta, plant)

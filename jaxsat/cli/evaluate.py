@@ -69,7 +69,6 @@ from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant pres
 
 def cmd_run(args) -> int:
     check_file_target(args.json, args.overwrite)
-    import jaxsat
     from jaxsat.baseline import run_baseline
     from jaxsat.bounds import check_scenario_job
     from jaxsat.experiment import (
@@ -78,12 +77,14 @@ def cmd_run(args) -> int:
         run_scenario,
         run_scenario_drawn,
         summarize,
+        with_rta_setting,
     )
     from jaxsat.report.figures import FigureQueue
     from jaxsat.report.tables import format_experiment_table
     from jaxsat.scenarios import experiment
+    from jaxsat.training.checkpoints import load_policy
 
-    policy = jaxsat.load_policy(args.policy)
+    policy = load_policy(args.policy)
     for e in args.experiments:  # bounds before any output or compile
         for p in args.plants:
             sc, runs = experiment(e, p), 1 if p == "cw" else args.runs
@@ -134,7 +135,7 @@ def cmd_run(args) -> int:
     with FigureQueue() as figures:  # each figure drawn while the next job computes
         for e, p in jobs:
             k += 1
-            sc = experiment(e, p)
+            sc = with_rta_setting(experiment(e, p), args.rta)
             runs = 1 if p == "cw" else args.runs  # the CW plant is deterministic
             t0 = time.perf_counter()
             plant = make_plant(sc)

@@ -21,9 +21,9 @@ from jaxsat.cli.common import (
     write_run_results,
 )
 from jaxsat.cli.output import check_file_target, make_manifest, update_latest, write_manifest
+from jaxsat.constants import RTA_SETTINGS
 from jaxsat.metrics import format_cell
 from jaxsat.plants.registry import PLANT_NAMES
-from jaxsat.rta.barriers import RTA_PRESETS
 from jaxsat.sweep.inspection import planner_ref
 from jaxsat.tasks.planners import PLANNER_NAMES
 
@@ -100,7 +100,6 @@ def cmd_inspection(args) -> int:
     params = InspectionParams(
         n_points=args.points, n_agents=args.agents, semi_axis_x=ax, semi_axis_y=ay, semi_axis_z=az
     )  # bad values fail here, before anything compiles
-    import jaxsat
     from jaxsat.inspection import (
         check_geometry,
         make_inspection_filter,
@@ -114,10 +113,11 @@ def cmd_inspection(args) -> int:
         plot_coverage_compare,
         plot_inspection,
     )
+    from jaxsat.training.checkpoints import load_policy
 
-    policy = jaxsat.load_policy(args.policy)
+    policy = load_policy(args.policy)
     planners = {n: make_planner(n, args.hl_policy) for n in args.planner}
-    rta_name = None if args.rta == "none" else args.rta
+    rta_name = None if args.rta == "off" else args.rta
     for p in args.plants:
         check_geometry(params, make_inspection_filter(make_plant(p), rta_name))
     out, root = _folder(args, "inspection")
@@ -256,7 +256,7 @@ def add_inspection_parser(sub, common) -> None:
     )
     p.add_argument(
         "--rta",
-        choices=(*RTA_PRESETS, "none"),
+        choices=RTA_SETTINGS,
         default="default",
         help="RTA filter preset, or none (default: default)",
     )

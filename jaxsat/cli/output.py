@@ -217,7 +217,6 @@ def make_manifest(
 ) -> dict:
     """The manifest of one run (JSON-serialisable). policy: (argument, LoadedPolicy), or a
     list of them (policies side by side: the manifest's ``policy`` is then a list)."""
-    import jaxsat
     from jaxsat.compile_cache import cpu_description, package_version
 
     if isinstance(policy, list):
@@ -230,7 +229,7 @@ def make_manifest(
         "argv": list(argv),
         "cwd": os.getcwd(),
         "started": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
-        "jaxsat_version": jaxsat.__version__,
+        "jaxsat_version": package_version("jaxsat"),
         "git_commit": git_commit(),
         "policy": pol,
         "seeds": seeds,

@@ -33,39 +33,16 @@ from jaxsat import compile_cache  # imports no jax
 from jaxsat.cli.output import export_dir_error
 from jaxsat.cli.parser import OneLineParser
 from jaxsat.cli.train_safe import add_safe_args, safe_arg_error, safe_overrides
-from jaxsat.locks import OutputLock, release_held
+from jaxsat.cli.training_process import (
+    configure_process,
+    device_count,
+    exit_on_sigint,
+    interrupt_line,
+    on_interrupt,
+)
+from jaxsat.locks import OutputLock
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
-
-_DEVFLAG = "--xla_force_host_platform_device_count"
-
-
-def _host_cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:
-        return max(1, os.cpu_count() or 1)
-
-
-def configure_process(environ=os.environ) -> None:
-    """Process setup for training; must run before jax is imported (this module imports none).
-
-    Every host CPU core becomes a separate XLA device (unless XLA_FLAGS already sets the
-    count). JAX's 64-bit mode stays off: training needs no float64. The persistent compilation
-    cache is turned on in main() (``jaxsat.compile_cache``; --no-cache turns it off).
-    """
-    if _DEVFLAG not in environ.get("XLA_FLAGS", ""):
-        environ["XLA_FLAGS"] = (
-            environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
-        ).strip()
-
-
-def _device_count() -> int:
-    """Host devices XLA will create (from XLA_FLAGS, known before jax is imported)."""
-    for tok in os.environ.get("XLA_FLAGS", "").split():
-        if tok.startswith(_DEVFLAG + "="):
-            return int(tok.split("=", 1)[1])
-    return 1
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -321,48 +298,13 @@ def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_
     }
 
 
-#: What a Ctrl-C says (``on_interrupt``): the program and the run directory, once known.
-_INTERRUPT: dict = {"prog": "train.py", "run_dir": None, "resume": "train.py --resume"}
-
-
-def on_interrupt(prog: str | None = None, run_dir=None, resume: str | None = None) -> None:
-    """Set what a Ctrl-C says: with a run directory that holds a run file, how to continue."""
-    for k, v in (("prog", prog), ("run_dir", run_dir), ("resume", resume)):
-        if v is not None:
-            _INTERRUPT[k] = v
-
-
-def _interrupt_line() -> str:
-    prog, run_dir = _INTERRUPT["prog"], _INTERRUPT["run_dir"]
-    if run_dir is not None and any(
-        (Path(run_dir) / f).is_file() for f in ("run.json", "hl_run.json")
-    ):
-        return (
-            f"{prog}: interrupted; the checkpoints so far are kept in {run_dir} "
-            f"(continue with: {_INTERRUPT['resume']} {run_dir})"
-        )
-    return f"{prog}: interrupted before the first checkpoint; nothing to resume"
-
-
-def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
-    """Ctrl-C at any point (imports and compiles included): one line, exit 130 at once. A
-    checkpoint cut short has no COMPLETE marker and is never picked up (checkpoints.py)."""
-    try:
-        sys.stdout.flush()
-    except Exception:
-        pass
-    print(_interrupt_line(), file=sys.stderr, flush=True)
-    release_held()  # no lock file left behind
-    os._exit(130)
-
-
 def main(argv=None) -> int:
     import signal
     import threading
 
     previous = None
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, _exit_on_sigint)
+        previous = signal.signal(signal.SIGINT, exit_on_sigint)
     try:
         return _main(argv)
     finally:
@@ -382,7 +324,7 @@ def _main(argv=None) -> int:
     if args.preset is None and args.resume is None:
         args.preset = "paper"
     configure_process()
-    devices = _device_count()
+    devices = device_count()
     plan = _plan(parser, args, devices)
     on_interrupt(run_dir=plan.run_dir)
 
@@ -416,7 +358,7 @@ def _main(argv=None) -> int:
         print(f"train.py: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # a SIGINT raised without the handler (main off the main thread)
-        print(_interrupt_line(), file=sys.stderr)
+        print(interrupt_line(), file=sys.stderr)
         return 130
     try:  # the run directory is this process's again while it exports (one writer)
         with OutputLock(plan.run_dir, "training run"):

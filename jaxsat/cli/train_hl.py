@@ -26,6 +26,7 @@ __all__ = ["main", "build_parser"]
 
 def build_parser() -> argparse.ArgumentParser:
     from jaxsat.cli.parser import OneLineParser
+    from jaxsat.constants import RTA_SETTINGS
     from jaxsat.training.hl_ppo import HLConfig
 
     d = HLConfig()
@@ -51,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rta",
         default=d.rta,
-        choices=("pure", "default", "robust", "none"),
+        choices=RTA_SETTINGS,
         help=f"RTA filter during training (default {d.rta})",
     )
     p.add_argument(
@@ -175,16 +176,16 @@ def _plan(p, args):
 def _ll_policy(p, args, saved):
     """The LL policy (loaded before anything compiles; one line if it cannot be) and its name:
     --ll-policy, else a resumed run's own, else the shipped ll_ppo."""
-    import jaxsat
     from jaxsat.identity import DEFAULT_POLICY_NAME
-    from jaxsat.training.hl_export import HL_FORMAT
+    from jaxsat.tasks.hl_export import HL_FORMAT
+    from jaxsat.training.checkpoints import load_policy
 
     name = args.ll_policy
     if name is None and saved is not None and isinstance(saved.get("ll_policy"), dict):
         name = saved["ll_policy"].get("name") or None
     name = name or DEFAULT_POLICY_NAME
     try:
-        return jaxsat.load_policy(name), name
+        return load_policy(name), name
     except ValueError as e:
         if HL_FORMAT in str(e):
             p.error(f"--ll-policy {name} is an HL planner, not a low-level policy")
@@ -200,7 +201,7 @@ def _compare(cfg, planner, ll_policy, runs: int, seed: int) -> dict:
         ("greedy", make_planner("greedy")),
         ("assign", make_planner("assign")),
     ):
-        rta = None if cfg.rta == "none" else cfg.rta
+        rta = None if cfg.rta == "off" else cfg.rta
         res = run_inspection_batch(cfg.plant, ll_policy, pl, rta=rta, runs=runs, seed=seed)
         m = summarize_inspection(res)
         keep = ("coverage", "coverage_min", "coverage_time_s", "coverage_time_s_sd", "delta_v")
@@ -215,7 +216,7 @@ def _compare(cfg, planner, ll_policy, runs: int, seed: int) -> dict:
 
 
 def main(argv=None) -> int:
-    from jaxsat.cli.train import configure_process, on_interrupt
+    from jaxsat.cli.training_process import configure_process, on_interrupt
 
     p = build_parser()
     args = p.parse_args(argv)
@@ -229,7 +230,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)  # the RTA filter computes in float64
     from jaxsat.sharding import batch_mesh
-    from jaxsat.training.hl_export import export_hl_policy, load_hl_policy
+    from jaxsat.tasks.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.training.hl_ppo import train_hl
 
     ll, ll_name = _ll_policy(p, args, saved)
@@ -248,9 +249,9 @@ def main(argv=None) -> int:
         print(f"train.py hl: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # a SIGINT raised without train.py's handler
-        from jaxsat.cli.train import _interrupt_line
+        from jaxsat.cli.training_process import interrupt_line
 
-        print(_interrupt_line(), file=sys.stderr)
+        print(interrupt_line(), file=sys.stderr)
         return 130
     print(
         f"trained in {res['wall_s']:.1f} s ({cfg.iterations} iterations x {cfg.episodes} "

@@ -21,15 +21,9 @@ program and surrogates), ``figure``, ``cli`` (``evaluate.py rare``).
 
 from __future__ import annotations
 
-from jaxsat.rare.config import (
-    RTA_PRESETS,
-    Event,
-    Perturb,
-    RareConfig,
-    load_rare_config,
-    parse_event,
-)
+from jaxsat.rare.config import RTA_PRESETS, RareConfig, load_rare_config
 from jaxsat.rare.engine import RareResult, run_ce, run_mc, run_rare, run_search
+from jaxsat.rare.spec import Event, Perturb, parse_event
 from jaxsat.rare.stats import clopper_pearson, is_estimate
 
 __all__ = [

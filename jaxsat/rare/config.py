@@ -13,40 +13,23 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.constants import RTA_SETTINGS
+from jaxsat.metrics import NOT_APPLICABLE
+from jaxsat.rare.search import SMOOTH_METRICS
+from jaxsat.rare.spec import Event, Perturb, _err, _parse_perturb, parse_event
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, SweepDesign, _check_value
 from jaxsat.sweep.factors import FACTORS
 from jaxsat.validation import describe, load_input
 
-__all__ = [
-    "RTA_PRESETS",
-    "Clause",
-    "Event",
-    "Perturb",
-    "RareConfig",
-    "load_rare_config",
-    "parse_event",
-]
-
-
-from jaxsat.rta.barriers import RTA_PRESETS as _FILTER_PRESETS  # noqa: E402
+__all__ = ["RTA_PRESETS", "RareConfig", "load_rare_config"]
 
 #: "off" or a filter preset, applied as the sweep factor ``rta_preset`` (so the robust one is
 #: fitted to each run's plant: its period, latency, jitter and model-error bound)
-RTA_PRESETS = ("off", *_FILTER_PRESETS)
+RTA_PRESETS = RTA_SETTINGS
 METHODS = ("mc", "ce", "search")
 #: Metrics of the RTA filter's activity: constant 0 with the RTA off.
 _RTA_METRICS = ("rta_active_fraction", "mean_intervention")
 
-
-from jaxsat.rare.spec import (  # noqa: E402,F401  (re-exported)
-    _OPS,
-    Clause,
-    Event,
-    Perturb,
-    _err,
-    _parse_perturb,
-    parse_event,
-)
 
 _SECTIONS = {
     "ce": {
@@ -188,7 +171,6 @@ class RareConfig:
         """Refuse an event on a metric that has no value in these runs (it would give p = 0
         or 1 by construction): the agent-agent separation of a lone agent (+inf), the RTA's
         activity with the RTA off (0)."""
-        from jaxsat.metrics import NOT_APPLICABLE
 
         for c in self.event.clauses:
             need = NOT_APPLICABLE.get(c.metric)
@@ -232,8 +214,6 @@ class RareConfig:
         if se["temperature"] is not None:
             num("search", "temperature", se["temperature"], 1e-12, 1e12)
         if self.method == "search":
-            from jaxsat.rare.search import SMOOTH_METRICS
-
             if len(self.event.clauses) != 1:
                 raise _err("method 'search' takes a single event clause")
             m = self.event.clauses[0].metric

@@ -21,7 +21,9 @@ from jaxsat.experiment import METRICS
 from jaxsat.identity import check_same_policy, policy_ref
 from jaxsat.locks import OutputLock
 from jaxsat.rare.config import RareConfig
+from jaxsat.rare.search import gradient_search
 from jaxsat.rare.stats import ce_refit, clopper_pearson, is_estimate, log_weights
+from jaxsat.sweep.run import run_sweep
 
 __all__ = ["RareResult", "Engine", "run_rare", "run_mc", "run_ce", "run_search"]
 
@@ -128,7 +130,6 @@ class Engine:
 
     def evaluate(self, x: np.ndarray, stage: str, seed: int) -> dict:
         """Metric columns (METRICS -> (n,)) of the runs at physical factor values x (n, d)."""
-        from jaxsat.sweep.run import run_sweep
 
         cfg = self.cfg
         design = cfg.sweep_design(len(x), tag=stage, seed=seed)
@@ -302,7 +303,6 @@ def run_search(cfg: RareConfig, eng: Engine) -> RareResult:
     """Worst case in the box: projected gradient ascent (Adam in the unit box) on a smooth
     surrogate of the metric through the jitted closed loop from random restarts, and random
     search with the same number of runs. See ``jaxsat.rare.search``."""
-    from jaxsat.rare.search import gradient_search
 
     o = cfg.search_opts
     lo = np.array([p.box(o["box_sd"])[0] for p in cfg.perturb])

@@ -38,6 +38,8 @@ import optax
 
 from jaxsat.experiment import METRICS, controller_for
 from jaxsat.loop import ClosedLoop, as_policy
+from jaxsat.sweep.plan import plan
+from jaxsat.sweep.program import run_keys
 from jaxsat.tasks.waypoints import run_task
 
 __all__ = ["SMOOTH_METRICS", "surrogate", "affine_leaves", "gradient_search"]
@@ -87,7 +89,6 @@ def surrogate(metric: str, traj: dict, start, mass, tau):
 
 def affine_leaves(cfg, lo: np.ndarray, hi: np.ndarray, seed: int = 0):
     """(treedef, L0 leaves, J per leaf (d, ...) or None, x0, num_steps, plant0) of the box."""
-    from jaxsat.sweep.plan import plan
 
     d = len(lo)
     x0 = 0.5 * (lo + hi)
@@ -170,7 +171,6 @@ def _grad_step(spec: GradSpec, data: tuple, u):
 
 def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None) -> dict:
     """Adam ascent (optax) from `restarts` random points, `steps` gradient runs each."""
-    from jaxsat.sweep.program import run_keys
 
     o = cfg.search_opts
     c = cfg.event.clauses[0]

@@ -25,7 +25,7 @@ import math
 
 import jax.numpy as jnp
 
-from jaxsat.constants import A_C, DEPUTY_MASS, DT, F_C, MAX_HILL_RANGE, R_C, V_C
+from jaxsat.constants import A_C, DEPUTY_MASS, DT, F_C, MAX_HILL_RANGE, R_C, RTA_PRESET_NAMES, V_C
 from jaxsat.dynamics.cw import cw_drift
 from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 INERT_H = -1.0  # h of a padding row (G = 0): never active
-RTA_PRESETS = ("pure", "default", "robust")  # RTAParams.preset(name): the paper's, ours, robust
+RTA_PRESETS = RTA_PRESET_NAMES  # RTAParams.preset(name): the paper's, ours, robust
 
 
 #: Upper end of the RTA's speeds (m/s), accelerations (m/s^2), forces (N), mass (kg) and gains

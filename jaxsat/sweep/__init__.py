@@ -26,12 +26,11 @@ after a kill the final table holds every run exactly once, bit-identical to an u
 Modules: ``design`` (factors, levels, the design and its points), ``plan`` (runs grouped into
 programs, their plants), ``program`` (the batched chunk program, run keys, block layout),
 ``store`` (Parquet/CSV tables and their manifest), ``progress``, ``run`` (``run_sweep``),
-``figure`` (``summary_figure``) and ``cli`` (``evaluate.py sweep``).
+``figure`` (``summary_figure``); the command ``evaluate.py sweep`` is ``jaxsat.cli.sweep``.
 """
 
 from __future__ import annotations
 
-from jaxsat.sweep.cli import main
 from jaxsat.sweep.design import (
     DEFAULT_BLOCK,
     DEFAULT_CHUNK,
@@ -59,7 +58,6 @@ __all__ = [
     "run_sweep",
     "read_results",
     "summary_figure",
-    "main",
     # also importable from here
     "DEFAULT_BLOCK",
     "DEFAULT_CHUNK",

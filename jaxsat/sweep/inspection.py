@@ -3,7 +3,7 @@
     name = "insp"
     task = "inspection"
     plant = "sim"            # default plant (a factor may vary it)
-    rta = "default"          # RTA preset of every run, or "none" (factor rta_preset varies it)
+    rta = "default"          # RTA preset of every run, or "off" (factor rta_preset varies it)
     replicates = 16
     [factors]
     planner = ["greedy", "assign"]
@@ -33,13 +33,21 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxsat.identity import DEFAULT_POLICY_NAME, check_same_policy, policy_ref
+from jaxsat.identity import check_same_policy, policy_ref
+from jaxsat.inspection import (
+    check_geometry,
+    make_inspection_filter,
+    make_planner,
+    run_inspection_batch,
+)
+from jaxsat.plants.registry import make_plant
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, _check_int, _parse_levels
 from jaxsat.sweep.factors import INSPECTION_FACTORS
-from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore
+from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore, _column_types
 from jaxsat.tasks.inspection import SUMMARY_METRICS
+from jaxsat.tasks.inspection_geometry import InspectionParams
 
-__all__ = ["InspectionSweep", "inspection_sweep", "main", "planner_ref"]
+__all__ = ["InspectionSweep", "inspection_sweep", "planner_ref"]
 
 _KEYS = ("name", "task", "plant", "rta", "seed", "replicates", "design", "samples", "factors")
 
@@ -112,13 +120,10 @@ class InspectionSweep:
 
     def build(self, point: dict):
         """(plant name, rta preset or None, planner name, InspectionParams) of a point."""
-        from jaxsat.inspection import check_geometry, make_inspection_filter
-        from jaxsat.plants.registry import make_plant
-        from jaxsat.tasks.inspection_geometry import InspectionParams
 
         plant = point.get("plant", self.plant)
         rta = point.get("rta_preset", self.rta)
-        rta = None if rta == "none" else rta
+        rta = None if rta == "off" else rta
         fields = {k: v for k, v in point.items() if k not in ("planner", "plant", "rta_preset")}
         try:
             params = InspectionParams(**fields)
@@ -168,7 +173,6 @@ class PointJob:
 
 def run_point(policy, hl, plant, rta, planner, params, runs: int, seed: int) -> dict:
     """One design point's replicates as one batched program -> {metric: (runs,) float64}."""
-    from jaxsat.inspection import make_planner, run_inspection_batch
 
     pl = hl if planner == "ppo" else make_planner(planner)
     res = run_inspection_batch(plant, policy, pl, params, rta=rta, runs=runs, seed=seed)
@@ -206,9 +210,6 @@ def inspection_sweep(
     process) or a ``jaxsat.sweep.ray_exec.RayExecutor`` (points as Ray tasks, written here as
     they arrive)."""
     import pyarrow as pa
-
-    from jaxsat.inspection import make_planner
-    from jaxsat.sweep.store import _column_types
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     points = design.points()
@@ -302,43 +303,3 @@ def inspection_sweep(
     if store is not None:
         return store.read()
     return pa.concat_tables(parts).sort_by("run_id") if parts else None
-
-
-def main(args, doc: dict) -> int:
-    """``evaluate.py sweep`` of a design with task = "inspection"."""
-    import jaxsat
-    from jaxsat.sweep.cli import make_executor, report_interrupt
-
-    for flag, given in (
-        ("--chunk", getattr(args, "chunk", None) is not None),
-        ("--rta", getattr(args, "rta", None) is not None),
-        ("--max-memory", getattr(args, "max_memory", None) is not None),
-    ):
-        if given:
-            raise ValueError(
-                f"{flag} does not apply to an inspection sweep ({args.config}: task = "
-                "'inspection'): its chunk is one design point, with the design's rta (and no "
-                "memory estimate); drop it"
-            )
-    design = InspectionSweep(doc)
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in design.name)
-    out = Path(args.out) if args.out else Path("results") / f"sweep_{safe}.csv"
-    if out.suffix not in (".csv", ".parquet"):
-        raise ValueError(f"an inspection sweep writes a .csv or .parquet table, got --out {out}")
-    policy = jaxsat.load_policy(args.policy)
-    n = len(design.points())
-    banner = (  # logged once the output is open and checked (a refused one is one line)
-        f"inspection sweep {design.name}: {n} design points x {design.replicates} "
-        f"replicate(s) -> {out}"
-    )
-    name = args.policy or DEFAULT_POLICY_NAME
-    executor = make_executor(args)  # a bad --ray fails before any output
-    try:
-        inspection_sweep(design, policy, out, policy_name=name, banner=banner, executor=executor)
-    except KeyboardInterrupt:
-        return report_interrupt(out)
-    finally:
-        if executor is not None:
-            executor.shutdown()
-    print(f"wrote {out}")
-    return 0

@@ -22,6 +22,8 @@ from jaxsat.experiment import make_plant, scenario_task
 from jaxsat.loop import horizon_steps
 from jaxsat.params import replace
 from jaxsat.plants.registry import make_plant as make_preset
+from jaxsat.rta import RTAFilter, RTAParams
+from jaxsat.rta.presets import rta_params
 from jaxsat.scenarios import AgentSpec, Scenario
 from jaxsat.sweep.design import SweepDesign, expand
 from jaxsat.sweep.factors import FACTORS, Factor, plant_path
@@ -123,8 +125,6 @@ def _plant(scen: Scenario, live: dict):
 def _filter(live: dict, plant, preset: str):
     """The run's filter: the preset (factor ``rta_preset``, else the sweep's) with the RTA
     factors' values; the robust preset is fitted to the run's plant (``rta_params``)."""
-    from jaxsat.rta import RTAFilter
-    from jaxsat.rta.presets import rta_params
 
     kw = {
         FACTORS[k].attr: v
@@ -162,7 +162,6 @@ class _Objects:
         """Values of factors that do not act on this run (a timing factor on the CW plant, an
         RTA factor with the RTA off) are validated all the same: each class built from its
         defaults with the point's values of that class (the RTA: its preset's)."""
-        from jaxsat.rta import RTAParams
 
         groups: dict = {}
         for k, v in vals.items():

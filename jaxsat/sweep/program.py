@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxsat.experiment import METRICS
 from jaxsat.loop import ClosedLoop
+from jaxsat.sharding import shard_map_batch
 from jaxsat.tasks.waypoints import run_runs
 
 
@@ -57,8 +58,6 @@ def _chunk_program_fn(spec: ChunkSpec, driver, const, keys, batched):
         return jax.lax.map(block, (keys, batched))
 
     if spec.mesh is not None:
-        from jaxsat.sharding import shard_map_batch
-
         blocks = shard_map_batch(blocks, spec.mesh, n_batched=2, n_replicated=1)
     return blocks(keys, batched, const)
 

@@ -70,7 +70,7 @@ def _worker_class(ray):
         """Computes chunks; keeps each group's program (and so its compiled code)."""
 
         def __init__(self):
-            from jaxsat.cli.entry import prepare_process
+            from jaxsat.compile_cache import prepare_process
 
             prepare_process()  # before jax is imported in this worker
             import jax

@@ -12,10 +12,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
-from jaxsat.experiment import METRICS, RunConfig, controller_for
+from jaxsat.experiment import METRICS, controller_for
 from jaxsat.identity import policy_ref
-from jaxsat.loop import as_policy
+from jaxsat.loop import Controller, as_policy
 from jaxsat.plants.registry import make_plant as make_preset
+from jaxsat.sharding import batch_mesh, shard_batch, to_host
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, expand
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
@@ -70,7 +71,6 @@ class LocalExecutor:
         return self.mesh.size
 
     def map(self, jobs):
-        from jaxsat.sharding import shard_batch, to_host
 
         put = (lambda a: shard_batch(a, self.mesh)) if self.mesh.size > 1 else jnp.asarray
         for job in jobs:
@@ -124,7 +124,7 @@ def run_sweep(
     progress: bool = True,
     policy_name: str | None = None,
     max_chunks: int | None = None,
-    config: RunConfig | None = None,
+    config: Controller | None = None,
     log: Callable[[str], None] | None = None,
     executor=None,
     points: dict | None = None,
@@ -154,7 +154,6 @@ def run_sweep(
     default half of this machine's); larger jobs are refused before anything compiles.
     banner: a line to log once the output is open and checked (before any compute).
     """
-    from jaxsat.sharding import batch_mesh
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     if executor is None:

@@ -11,6 +11,8 @@ from jaxsat.experiment import METRICS
 from jaxsat.identity import check_same_policy
 from jaxsat.locks import OutputError, OutputLock
 from jaxsat.sweep.design import SweepDesign
+from jaxsat.sweep.factors import FACTORS, INSPECTION_FACTORS
+from jaxsat.tasks.inspection import SUMMARY_METRICS
 
 MANIFEST_FORMAT = "jaxsat-sweep/1"
 
@@ -287,9 +289,6 @@ def read_results(path: str | Path, columns: list[str] | None = None):
 def _column_types(columns: list[str]) -> dict:
     """Arrow types of a sweep table's columns (the ones Parquet stores)."""
     import pyarrow as pa
-
-    from jaxsat.sweep.factors import FACTORS, INSPECTION_FACTORS
-    from jaxsat.tasks.inspection import SUMMARY_METRICS
 
     kinds = {"float": pa.float64(), "int": pa.int64(), "bool": pa.bool_(), "choice": pa.string()}
     out = {}

@@ -31,21 +31,23 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat._compat import quiet_brax_import
-from jaxsat.training.inference import (
-    network_factory,
-    policy_arrays,
-    policy_from_arrays,
-    policy_from_params,
-)
-from jaxsat.training.policy import (
+from jaxsat.policy import (
     ControllerConstants,
     LoadedPolicy,
     check_policy_arrays,
     check_policy_constants,
     controller_of,
 )
-from jaxsat.training.rundir import RUN_FILE
+from jaxsat.training.inference import (
+    network_factory,
+    policy_arrays,
+    policy_from_arrays,
+    policy_from_params,
+)
 from jaxsat.validation import jsonable, refuse_json_constant
+
+#: A training run directory's record of the run (written by ``jaxsat.training.rundir``).
+RUN_FILE = "run.json"
 
 __all__ = [
     "CheckpointError",

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from jaxsat.constants import RTA_SETTINGS
 from jaxsat.validation import check_positive, check_range
 
 __all__ = ["ACTIVATIONS", "RTA_CHOICES", "RTA_FITS", "PPOConfig", "PRESETS", "get_preset"]
@@ -18,7 +19,7 @@ __all__ = ["ACTIVATIONS", "RTA_CHOICES", "RTA_FITS", "PPOConfig", "PRESETS", "ge
 ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
 # The RTA filter inside the training env: "off" or a preset of jaxsat.rta.RTA_PRESETS (named
 # here so that train.py can validate --rta before jax starts; a test keeps the two in step).
-RTA_CHOICES = ("off", "pure", "default", "robust")
+RTA_CHOICES = RTA_SETTINGS
 MAX_RTA_OBSTACLES = 4  # jaxsat.envs.safe.MAX_OBSTACLES
 # Whose timing the robust filter in the training env is fitted to: the training plant's (CW:
 # synchronous) or the SIM plant's (jaxsat.plants.registry.SIM_TIMING), where it is evaluated.

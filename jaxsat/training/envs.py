@@ -19,13 +19,17 @@ filter and the obstacles (its ``eval/episode_rta_active`` counts filtered steps 
 
 from __future__ import annotations
 
+from jaxsat.envs import ObstacleParams, SafeWaypointEnv, WaypointEnv
+from jaxsat.plants import NoisyPlant
+from jaxsat.plants.registry import SIM_TIMING, TRAIN_LAB_RATE, make_plant, randomized_plant
+from jaxsat.rta import RTAFilter
+from jaxsat.rta.presets import rta_params
+
 __all__ = ["training_envs", "training_plant"]
 
 
 def training_plant(config, env_params):
     """The plant the training env steps (before the filter), per the config."""
-    from jaxsat.plants import NoisyPlant
-    from jaxsat.plants.registry import TRAIN_LAB_RATE, make_plant, randomized_plant
 
     if config.randomize:
         plant = randomized_plant("cps", overrides={"lab_rate": TRAIN_LAB_RATE})
@@ -43,10 +47,6 @@ def training_plant(config, env_params):
 
 
 def _safe_env(config, env_params, plant):
-    from jaxsat.envs import ObstacleParams, SafeWaypointEnv
-    from jaxsat.plants.registry import SIM_TIMING
-    from jaxsat.rta import RTAFilter
-    from jaxsat.rta.presets import rta_params
 
     fit = {}
     if config.rta_fit == "sim":
@@ -62,7 +62,6 @@ def _safe_env(config, env_params, plant):
 
 def training_envs(config, env_params):
     """(training env, eval env) for a PPOConfig and WaypointParams (module docstring)."""
-    from jaxsat.envs import WaypointEnv
 
     eval_env = WaypointEnv(env_params)
     plant = training_plant(config, env_params)

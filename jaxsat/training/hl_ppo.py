@@ -32,8 +32,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxsat.constants import RTA_SETTINGS
+from jaxsat.experiment import controller_for
 from jaxsat.identity import check_same_policy, policy_ref
+from jaxsat.inspection import check_geometry, make_inspection_filter
 from jaxsat.locks import OutputLock
+from jaxsat.loop import ClosedLoop, horizon_steps
+from jaxsat.plants.registry import make_plant
+from jaxsat.sharding import pad_batch, padded_size, shard_batch, shard_map_batch
 from jaxsat.tasks.inspection import InspectionParams, run_batch
 from jaxsat.tasks.planners import N_FEATURES, PPOPlanner, network_apply
 
@@ -49,7 +55,7 @@ __all__ = [
 @dataclasses.dataclass(frozen=True)
 class HLConfig:
     """HL PPO settings. plant: registry name of the training plant; rta: filter preset or
-    "none"; geometry_spread: per-episode random semi-axis factor U(1 -+ spread)."""
+    "off"; geometry_spread: per-episode random semi-axis factor U(1 -+ spread)."""
 
     iterations: int = 60
     episodes: int = 128
@@ -84,6 +90,10 @@ class HLConfig:
         if not 0 <= self.geometry_spread <= 0.9:
             raise ValueError(
                 f"HLConfig.geometry_spread must be in [0, 0.9], got {self.geometry_spread!r}"
+            )
+        if self.rta not in RTA_SETTINGS:
+            raise ValueError(
+                f"HLConfig.rta must be one of {', '.join(RTA_SETTINGS)}, got {self.rta!r}"
             )
 
     def to_json(self) -> dict:
@@ -182,8 +192,6 @@ def _make_rollout(loop, params: InspectionParams, mesh, num_steps):
             return run_batch(loop, pl, params, keys, num_steps, record=True)
 
         if mesh is not None:
-            from jaxsat.sharding import shard_map_batch
-
             batch = shard_map_batch(batch, mesh, n_batched=1, n_replicated=1)
         return batch(keys, net)
 
@@ -294,16 +302,11 @@ def train_hl(
 
 
 def _train_hl(cfg, run_dir: Path, ll_policy, ll_policy_name, seed, resume, mesh, log) -> dict:
-    from jaxsat.experiment import controller_for
-    from jaxsat.inspection import check_geometry, make_inspection_filter
-    from jaxsat.loop import ClosedLoop, horizon_steps
-    from jaxsat.plants.registry import make_plant
-    from jaxsat.sharding import pad_batch, padded_size, shard_batch
 
     run_dir.mkdir(parents=True, exist_ok=True)
     params = InspectionParams(geometry_spread=cfg.geometry_spread)
     plant = make_plant(cfg.plant)
-    rta = make_inspection_filter(plant, None if cfg.rta == "none" else cfg.rta)
+    rta = make_inspection_filter(plant, None if cfg.rta == "off" else cfg.rta)
     check_geometry(params, rta)
     loop = ClosedLoop(plant, policy=ll_policy, rta=rta, controller=controller_for(ll_policy, plant))
     num_steps = horizon_steps(float(params.horizon), plant.dt)

@@ -11,7 +11,7 @@ import json
 import numpy as np
 
 from jaxsat._compat import quiet_brax_import
-from jaxsat.training.policy import ControllerConstants, LoadedPolicy, policy_digest
+from jaxsat.policy import ControllerConstants, LoadedPolicy, policy_digest
 
 __all__ = [
     "DeterministicApply",

@@ -19,7 +19,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from jaxsat._compat import patch_brax_ppo, quiet_brax_import
+from jaxsat.envs import wrap_for_training
+from jaxsat.training import checkpoints as ck
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
+from jaxsat.training.envs import training_envs
 from jaxsat.training.rundir import (
     METRICS_FILE,
     RUN_FILE,
@@ -29,6 +33,7 @@ from jaxsat.training.rundir import (
     open_run,
     validate_run_dir,
 )
+from jaxsat.training.warmstart import warm_start_params
 
 __all__ = [
     "ACTIVATIONS",
@@ -152,7 +157,6 @@ class _Progress:
 
 def _checkpoint_fn(run: Run, brax_config, network_config: dict):
     """brax ``policy_params_fn``: a checkpoint at every eval after the first."""
-    from jaxsat.training import checkpoints as ck
 
     def policy_params_fn(step, make_policy, params):
         del make_policy
@@ -167,7 +171,6 @@ def _checkpoint_fn(run: Run, brax_config, network_config: dict):
 def _training_envs(config: PPOConfig, env_params):
     """(training env, eval env) per the config (``jaxsat.training.envs``): CW or the
     randomized lab, training noise, the RTA filter with moving obstacles; evals noise-free."""
-    from jaxsat.training.envs import training_envs
 
     return training_envs(config, env_params)
 
@@ -205,7 +208,6 @@ def _warm_start(run: Run, network_config: dict) -> dict:
     its own checkpoint instead): ``jaxsat.training.warmstart``."""
     if not run.config.init_policy or run.restore is not None:
         return {}
-    from jaxsat.training.warmstart import warm_start_params
 
     params = warm_start_params(run.config.init_policy, network_config)
     return {"restore_params": params, "restore_value_fn": False}
@@ -230,7 +232,6 @@ def train_ppo(
     (``<run_dir>.lock``, removed when this call returns) while it trains: a second trainer
     of it is refused.
     """
-    from jaxsat._compat import quiet_brax_import
 
     quiet_brax_import()
     run = open_run(
@@ -247,10 +248,6 @@ def _train(run: Run, log) -> TrainResult:
     import jax
     from brax.training.agents.ppo import checkpoint as ppo_checkpoint
     from brax.training.agents.ppo import train as ppo
-
-    from jaxsat._compat import patch_brax_ppo
-    from jaxsat.envs import wrap_for_training
-    from jaxsat.training import checkpoints as ck
 
     config, total = run.config, run.config.total_steps
     remaining_evals = max(0, (total - run.start_step) // config.eval_interval)

@@ -18,6 +18,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from jaxsat.identity import check_same_policy, policy_ref
+from jaxsat.training import checkpoints as ck
+from jaxsat.training.checkpoints import RUN_FILE
 from jaxsat.training.config import PPOConfig
 
 __all__ = [
@@ -31,7 +34,6 @@ __all__ = [
     "open_run",
 ]
 
-RUN_FILE = "run.json"
 METRICS_FILE = "metrics.jsonl"
 RUN_FORMAT = "jaxsat-ppo-run/1"
 CHECKPOINT_DIR = "checkpoints"
@@ -64,9 +66,8 @@ def validate_run_dir(run_dir: Path, resume: bool) -> dict | None:
             if not isinstance(info["env"], dict) or not isinstance(info["seed"], int):
                 raise TypeError("env must be a mapping and seed an integer")
             from jaxsat.envs import WaypointParams
-            from jaxsat.training.checkpoints import env_params_from_json
 
-            WaypointParams(**env_params_from_json(info["env"]))
+            WaypointParams(**ck.env_params_from_json(info["env"]))
         except (KeyError, TypeError, ValueError) as e:
             raise RunError(
                 f"--resume {run_dir}: {RUN_FILE} is malformed ({type(e).__name__}: {e})"
@@ -153,7 +154,6 @@ def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params) -> Run:
     import jax
 
     from jaxsat.envs import WaypointParams
-    from jaxsat.training import checkpoints as ck
 
     env_params = env_params if env_params is not None else WaypointParams()
     info = {
@@ -171,15 +171,11 @@ def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params) -> Run:
 
 
 def _init_policy_ref(name: str) -> dict:
-    from jaxsat.identity import policy_ref
-    from jaxsat.training.checkpoints import load_policy
-
-    return policy_ref(load_policy(name), name)
+    return policy_ref(ck.load_policy(name), name)
 
 
 def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
     from jaxsat.envs import WaypointParams
-    from jaxsat.training import checkpoints as ck
 
     # Only the total length may change on resume; the eval interval stays the same.
     config = PPOConfig.from_json(info["ppo"]).resized(config.num_timesteps)
@@ -188,8 +184,6 @@ def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
     latest = _loadable_checkpoint(run_dir / CHECKPOINT_DIR, log)
     if latest is None:
         if config.init_policy:  # the warm start again: it must be the same policy
-            from jaxsat.identity import check_same_policy
-
             check_same_policy(
                 f"--resume {run_dir} (its warm start --init-policy)",
                 info.get("init_policy"),
@@ -220,8 +214,6 @@ def _loadable_checkpoint(ckpt_dir: Path, log):
 
     A damaged newer one is skipped with one line saying so; when every complete checkpoint is
     damaged, CheckpointError names the newest (resuming from step 0 would discard the run)."""
-    from jaxsat.training import checkpoints as ck
-
     cks = ck.list_checkpoints(ckpt_dir)
     first_error = None
     for step, path in reversed(cks):

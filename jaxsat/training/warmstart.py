@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxsat.training.checkpoints import EXPORT_PARAMS, read_export_meta, resolve_policy_path
+
 __all__ = ["WARM_COUNT", "warm_start_params", "check_compatible"]
 
 #: Observations the exported normalizer statistics count for (the paper preset's run length).
@@ -40,8 +42,6 @@ def warm_start_params(path, network_config: dict):
     from brax.training import types as brax_types
     from brax.training.acme import running_statistics
     from flax import traverse_util
-
-    from jaxsat.training.checkpoints import EXPORT_PARAMS, read_export_meta, resolve_policy_path
 
     where = resolve_policy_path(path)
     meta = read_export_meta(where)

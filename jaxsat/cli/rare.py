@@ -54,12 +54,12 @@ def format_summary(s: dict) -> str:
 def main(args) -> int:
     """``evaluate.py rare``: args.config, args.json, args.figure, args.out, args.policy,
     args.ray / args.ray_workers (the sweep engine's chunks as Ray tasks)."""
-    import jaxsat
     from jaxsat.bounds import check_sweep_bounds
     from jaxsat.cli.output import check_file_target
+    from jaxsat.cli.sweep import make_executor, report_interrupt
     from jaxsat.identity import DEFAULT_POLICY_NAME
-    from jaxsat.sweep.cli import make_executor, report_interrupt
     from jaxsat.sweep.plan import plan
+    from jaxsat.training.checkpoints import load_policy
 
     cfg = load_rare_config(args.config)
     overwrite = getattr(args, "overwrite", False)
@@ -81,7 +81,7 @@ def main(args) -> int:
         cfg.sweep_design(stage), cfg.chunk or cfg.block, getattr(args, "max_memory", None)
     )
     out = None if args.out == "-" else Path(args.out) if args.out else _default_out(cfg.name)
-    policy = jaxsat.load_policy(args.policy)
+    policy = load_policy(args.policy)
     executor = make_executor(args)  # a bad --ray fails before any output
     banner = (  # printed once the results directory is open (a refused one is one line)
         f"rare {cfg.name}: method {cfg.method}, event {cfg.event}, budget {cfg.budget:,} runs, "

@@ -14,8 +14,10 @@ from jaxsat.experiment import METRICS
 from jaxsat.identity import DEFAULT_POLICY_NAME
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, load_design
 from jaxsat.sweep.figure import runs_label, summary_figure
+from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.run import run_sweep
+from jaxsat.training.checkpoints import load_policy
 
 
 def _default_out(design: SweepDesign) -> Path:
@@ -55,14 +57,17 @@ def make_executor(args):
 
 def main(args) -> int:
     """``evaluate.py sweep``: args.config, args.out, args.policy, args.chunk."""
-    import jaxsat
+    from jaxsat.training.checkpoints import load_policy
     from jaxsat.validation import read_mapping_file
 
     doc = read_mapping_file(args.config, "sweep design")
     if doc.get("task") == "inspection":  # HL inspection planners (jaxsat.sweep.inspection)
-        from jaxsat.sweep.inspection import main as inspection_main
-
         return inspection_main(args, doc)
+    if getattr(args, "rta", None) == "off":
+        raise ValueError(
+            f"--rta off: a sweep turns its filter off with its design's factor rta = [false] "
+            f"({args.config}); --rta names the preset (pure, default, robust) where it is on"
+        )
     design = load_design(args.config)
     out = Path(args.out) if args.out else _default_out(design)
     preset = getattr(args, "rta", None) or "default"
@@ -72,7 +77,7 @@ def main(args) -> int:
         groups = plan(design, rta_preset=preset)
     except ValueError as e:  # a factor value the run's classes refuse: name the file
         raise ValueError(f"sweep design {args.config}: {e}") from None
-    policy = jaxsat.load_policy(args.policy)
+    policy = load_policy(args.policy)
     executor = make_executor(args)
     banner = (  # printed once the output is open (a refused output is one line)
         f"sweep {design.name}: {design.n_points:,} design points x {design.replicates} "
@@ -154,3 +159,40 @@ def nonfinite_counts(table) -> dict[str, int]:
         if k:
             out[m] = k
     return out
+
+
+def inspection_main(args, doc: dict) -> int:
+    """``evaluate.py sweep`` of a design with task = "inspection"."""
+    for flag, given in (
+        ("--chunk", getattr(args, "chunk", None) is not None),
+        ("--rta", getattr(args, "rta", None) is not None),
+        ("--max-memory", getattr(args, "max_memory", None) is not None),
+    ):
+        if given:
+            raise ValueError(
+                f"{flag} does not apply to an inspection sweep ({args.config}: task = "
+                "'inspection'): its chunk is one design point, with the design's rta (and no "
+                "memory estimate); drop it"
+            )
+    design = InspectionSweep(doc)
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in design.name)
+    out = Path(args.out) if args.out else Path("results") / f"sweep_{safe}.csv"
+    if out.suffix not in (".csv", ".parquet"):
+        raise ValueError(f"an inspection sweep writes a .csv or .parquet table, got --out {out}")
+    policy = load_policy(args.policy)
+    n = len(design.points())
+    banner = (  # logged once the output is open and checked (a refused one is one line)
+        f"inspection sweep {design.name}: {n} design points x {design.replicates} "
+        f"replicate(s) -> {out}"
+    )
+    name = args.policy or DEFAULT_POLICY_NAME
+    executor = make_executor(args)  # a bad --ray fails before any output
+    try:
+        inspection_sweep(design, policy, out, policy_name=name, banner=banner, executor=executor)
+    except KeyboardInterrupt:
+        return report_interrupt(out)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    print(f"wrote {out}")
+    return 0

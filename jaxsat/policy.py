@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from jaxsat.constants import DEPUTY_MASS, DT, F_C, OBS_POSITION_SCALE
+from jaxsat.validation import check_positive
 
 __all__ = ["ControllerConstants", "LoadedPolicy", "check_policy_constants", "controller_of"]
 
@@ -35,7 +36,6 @@ class ControllerConstants:
     obs_position_scale: float = OBS_POSITION_SCALE
 
     def __post_init__(self):
-        from jaxsat.validation import check_positive
 
         for f in dataclasses.fields(self):
             check_positive("ControllerConstants", f.name, getattr(self, f.name))
