@@ -76,9 +76,10 @@ class LoadedPolicy:
     the network it describes) and ``params`` its weights pytree; with ``params=None``, ``fn`` is
     a plain ``obs -> action`` function. A LoadedPolicy is a pytree (leaves: ``params``; static:
     ``fn`` and ``controller``), so it is passed to jitted programs as an ordinary argument and
-    every policy of one network shape runs in one compiled program. With weights it is not
-    hashable (two policies of one network differ only in their weights): never a static jit
-    argument.
+    every policy of one network shape runs in one compiled program. It compares and hashes
+    by identity (never by its network alone, which would let two policies' weights share a
+    program as a static argument): ``jax.jit(policy)`` and a static argument still work, one
+    program per object.
     digest: the policy's identity, a SHA-256 of its weights, network and constants
     (``policy_digest``), recorded in every manifest; only the loader sets it
     (``with_digest``), so a policy built any other way has ''. network_config and meta
@@ -94,10 +95,6 @@ class LoadedPolicy:
     def __post_init__(self):
         _register_pytree()
 
-    def __hash__(self) -> int:
-        if self.params is not None:  # weights are data: never a static argument or a cache key
-            raise TypeError("a LoadedPolicy with weights is not hashable (pass it as data)")
-        return id(self)  # a plain function policy: itself (one program per object)
 
     def __call__(self, obs):
         return self.fn(obs) if self.params is None else self.fn(self.params, obs)

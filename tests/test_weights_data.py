@@ -32,8 +32,8 @@ def test_loaded_policy_is_a_pytree_of_its_weights(policies):
     assert leaves and all(isinstance(a, jax.Array) and a.dtype == jnp.float32 for a in leaves)
     a, b = (jax.tree_util.tree_structure(q) for q in policies[:2])
     assert a == b  # one network: one structure, so one program
-    with pytest.raises(TypeError):
-        hash(p)  # never a static argument: its weights are not part of a hash
+    q = jaxsat.load_policy("ll_ppo")  # the same policy loaded again: another object
+    assert q.digest == p.digest and q != p and hash(q) != hash(p)  # identity, never by network
     assert len({q.digest for q in policies}) == 3 and all(len(q.digest) == 64 for q in policies)
     # a traced copy computes what the policy computes
     obs = jnp.asarray(np.random.default_rng(0).normal(size=(5, 6)), jnp.float32)
