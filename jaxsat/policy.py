@@ -95,7 +95,6 @@ class LoadedPolicy:
     def __post_init__(self):
         _register_pytree()
 
-
     def __call__(self, obs):
         return self.fn(obs) if self.params is None else self.fn(self.params, obs)
 

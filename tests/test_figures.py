@@ -153,3 +153,30 @@ def test_a_short_3d_axis_gets_few_tick_labels():
     ):
         assert len(_ticks_in_view(axis, lo, hi)) <= max(2, round(5 * length)) + 1
     assert len(_ticks_in_view(ax.zaxis, *ax.get_zlim())) <= 3
+
+
+def test_coverage_compare_is_over_every_drawn_run():
+    """Coverage of several planners: each the mean over its runs with the min-max band (it
+    was run 0 only). Two runs whose coverage steps at known times give a known mean."""
+    from matplotlib.collections import PolyCollection
+
+    from jaxsat.report.inspection_figures import coverage_band, figure_coverage_compare
+
+    T, P = 10, 4
+    t = np.tile(np.arange(1.0, T + 1), (2, 1)) * 10.0  # 10 .. 100 s
+    covered = np.zeros((2, T))
+    covered[0, 2:] = 2  # run 0: half the points from 30 s on
+    covered[1, 5:] = 4  # run 1: all of them from 60 s on
+    done = np.zeros((2, T), bool)
+    done[:, -1] = True
+    res = {"trajectory": {"t": t, "covered": covered, "done": done, "points": np.zeros((2, P, 3))}}
+    grid, mean, lo, hi = coverage_band(res, n_grid=101)  # every second
+    at = lambda s: int(np.argmin(np.abs(grid - s)))  # noqa: E731
+    assert mean[at(20)] == 0 and mean[at(45)] == 0.25 and mean[at(80)] == 0.75
+    assert lo[at(80)] == 0.5 and hi[at(80)] == 1.0
+    fig = figure_coverage_compare({"greedy": (grid, mean, lo, hi)}, title="t")
+    (ax,) = fig.get_axes()
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label() == "greedy: mean"]
+    np.testing.assert_array_equal(line.get_ydata(), mean)
+    assert any(isinstance(c, PolyCollection) for c in ax.collections)
+    assert "greedy: min-max" in [t.get_text() for t in ax.get_legend().get_texts()]

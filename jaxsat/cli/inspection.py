@@ -109,7 +109,7 @@ def cmd_inspection(args) -> int:
     )
     from jaxsat.plants.registry import make_plant
     from jaxsat.report.inspection_figures import (
-        coverage_curve,
+        coverage_band,
         plot_coverage_compare,
         plot_inspection,
     )
@@ -179,7 +179,7 @@ def cmd_inspection(args) -> int:
                     title=f"inspection, planner {name}, {plant_name.upper()} plant, RTA {args.rta}",
                     **({} if r_c is None else {"r_c": float(r_c)}),
                 )
-                curves[plant_name][name] = coverage_curve(fig, 0)
+                curves[plant_name][name] = coverage_band(fig)
             print(
                 f"[{k}/{total}] {name} on {plant_name}: {args.runs} run(s) in {el:.1f} s: "
                 f"coverage min {m['coverage_min']:.3f}, coverage time "
@@ -192,7 +192,8 @@ def cmd_inspection(args) -> int:
             plot_coverage_compare(
                 cv,
                 out / "figures" / f"coverage_{plant_name}.png",
-                title=f"coverage vs time, run 0, {plant_name.upper()} plant",
+                title=f"coverage vs time over {min(args.runs, args.figure_runs)} runs, "
+                f"{plant_name.upper()} plant",
             )
     tables = format_inspection_tables(results)
     return write_run_results(out, root, args, results, tables, t_start)

@@ -4,8 +4,8 @@ against time and the separations, from ``run_inspection_batch(..., trajectory=Tr
 ``plot_inspection(result, path, title=..., r_c=...)``: run 0 in 3-D (agents' paths, points in
 their inspector's colour, uninspected points grey, the chief and its r_c sphere's outline),
 coverage vs time (every run, run 0 bold), min agent-agent and agent-chief distance vs time
-with the r_c line. ``plot_coverage_compare(curves, path, title=...)``: coverage vs time of
-several planners on one plant.
+with the r_c line. ``plot_coverage_compare(bands, path, title=...)``: coverage vs time of
+several planners on one plant, each the mean over its runs with the min-max band.
 """
 
 from __future__ import annotations
@@ -21,7 +21,13 @@ import numpy as np  # noqa: E402
 from jaxsat.constants import R_C  # noqa: E402
 from jaxsat.report.figures import agent_colors, thin_3d_ticks  # noqa: E402
 
-__all__ = ["plot_inspection", "plot_coverage_compare", "coverage_curve"]
+__all__ = [
+    "coverage_band",
+    "coverage_curve",
+    "figure_coverage_compare",
+    "plot_coverage_compare",
+    "plot_inspection",
+]
 
 
 def _save(fig, path, dpi) -> Path:
@@ -109,11 +115,28 @@ def plot_inspection(result: dict, path, *, title: str, r_c: float = R_C, dpi: in
     return _save(fig, path, dpi)
 
 
-def plot_coverage_compare(curves: dict, path, *, title: str, dpi: int = 80) -> Path:
-    """curves: label -> (t, coverage) (``coverage_curve``) -> one step plot."""
+def coverage_band(result: dict, n_grid: int = 400):
+    """Coverage over every run of a result on one time grid: (t (n_grid,), mean, min, max
+    (n_grid,)); each run's coverage is a step function, held at its last value after its end."""
+    R = np.asarray(result["trajectory"]["t"]).shape[0]
+    curves = [coverage_curve(result, r) for r in range(R)]
+    t = np.linspace(0.0, max(float(c[0][-1]) for c in curves), n_grid)
+    cov = np.stack([c[1][np.searchsorted(c[0], t, side="right") - 1] for c in curves])
+    return t, cov.mean(0), cov.min(0), cov.max(0)
+
+
+def figure_coverage_compare(bands: dict, *, title: str):
+    """bands: label -> ``coverage_band`` -> the mean coverage of each planner over its runs
+    with the min-max band (a matplotlib Figure)."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for label, (t, cov) in curves.items():
-        ax.step(t, cov, where="post", lw=1.5, label=label)
+    for label, (t, mean, lo, hi) in bands.items():
+        (line,) = ax.plot(t, mean, lw=1.5, label=f"{label}: mean")
+        ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, label=f"{label}: min-max")
     ax.set_xlabel("time s"), ax.set_ylabel("coverage (fraction of points)")
     ax.set_ylim(0, 1.02), ax.grid(alpha=0.3), ax.legend(fontsize=8), ax.set_title(title)
-    return _save(fig, path, dpi)
+    return fig
+
+
+def plot_coverage_compare(bands: dict, path, *, title: str, dpi: int = 80) -> Path:
+    """Save ``figure_coverage_compare``'s figure to path (PNG)."""
+    return _save(figure_coverage_compare(bands, title=title), path, dpi)
