@@ -14,15 +14,12 @@ from jaxsat import compile_cache
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "jaxsat" / "policies"
 
-# Three programs of one signature that differ only in a constant (a closure's value): swapping
-# their entries is exactly the case where a loaded executable would give another's numbers.
+# Programs of one signature that differ only in a constant (a closure's value): swapping their
+# entries is exactly the case where a loaded executable would give another's numbers.
 PROG = """
 import sys
 import jax
 from jaxsat import compile_cache
-
-ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = ROOT / "jaxsat" / "policies"
 compile_cache.configure()
 k = float(sys.argv[1])
 f = jax.jit(lambda x: x * k + 1.0)
