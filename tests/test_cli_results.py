@@ -135,7 +135,7 @@ def _nan_actions(obs):
 
 
 def test_nan_policy_exits_3_naming_the_metric(files, tmp_path, capsys, monkeypatch):
-    import jaxsat
+    from jaxsat.training import checkpoints
 
     out = tmp_path / "r"
     args = ["scenario", str(files / "one.toml"), "--runs", "2", "--no-figures", "--out", str(out)]
@@ -145,7 +145,7 @@ def test_nan_policy_exits_3_naming_the_metric(files, tmp_path, capsys, monkeypat
     assert rc == 2 and len(err) == 1 and "non-finite" in err[0] and "nan_policy" in err[0]
     assert not out.exists()
     # a policy that loads but acts NaN at run time: exit 3 naming the metric
-    monkeypatch.setattr(jaxsat, "load_policy", lambda path=None: _nan_actions)
+    monkeypatch.setattr(checkpoints, "load_policy", lambda path=None, **kw: _nan_actions)
     rc = evaluate.main(args)
     cap = capsys.readouterr()
     assert rc == 3

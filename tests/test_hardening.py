@@ -37,12 +37,12 @@ def pd_policy(obs):
 
 def _eval(argv, policy=None):
     """evaluate.main in-process -> (exit status, stdout, stderr lines)."""
-    import jaxsat
+    from jaxsat.training import checkpoints
 
     so, se = io.StringIO(), io.StringIO()
     with pytest.MonkeyPatch.context() as mp:
         if policy is not None:
-            mp.setattr(jaxsat, "load_policy", lambda path=None: policy)
+            mp.setattr(checkpoints, "load_policy", lambda path=None, **kw: policy)
         with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
             try:
                 rc = evaluate.main(argv)

@@ -329,14 +329,14 @@ CONC_TOML = 'name = "conc"\nscenario = "exp1"\nreplicates = {r}\n[factors]\nplan
 
 def _cli(evaluate, tmp, name, replicates, policy=pd_policy, patch=None):
     """``evaluate.py sweep`` on the CONC design -> (exit status, stdout, stderr, out path)."""
-    import jaxsat
+    from jaxsat.training import checkpoints
 
     f = tmp / f"{name}.toml"
     f.write_text(CONC_TOML.format(r=replicates))
     out = tmp / f"{name}.parquet"
     so, se = io.StringIO(), io.StringIO()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(jaxsat, "load_policy", lambda path=None: policy)
+        mp.setattr(checkpoints, "load_policy", lambda path=None, **kw: policy)
         if patch is not None:
             patch(mp)
         with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
