@@ -1,0 +1,72 @@
+"""The task registry, defined once: ``jaxsat.envs.make(name, **params)`` -> brax Env.
+
+    env = make("docking")                              # safe-autonomy-sims Docking-v0
+    env = make("docking", peer_compatible=True)        # step for step the peer's
+    env = make("waypoint", success_radius=15.0)        # the paper's low-level task
+
+``params`` are the fields of the task's parameter dataclass (validated there). Adding a task:
+its module in ``jaxsat/envs/`` plus one entry in ``TASKS``; a ``gym_id`` makes it a gymnasium
+environment too (``jaxsat.gym.register_envs``), which needs the adapter hooks of
+``jaxsat.envs.docking.DockingEnv`` (``observation_bounds``, ``start_from_options``,
+``reset_to``, ``episode_info``, ``render_positions``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+from brax.envs.base import Env
+
+from jaxsat.envs.docking import DockingEnv, DockingParams
+from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
+
+__all__ = ["Task", "TASKS", "TASK_NAMES", "make", "task_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """A registered task: description, parameter dataclass, env factory, gymnasium id."""
+
+    description: str
+    params: type
+    factory: Callable[[Any], Env]
+    gym_id: str | None = None
+
+
+TASKS: dict[str, Task] = {
+    "waypoint": Task(
+        "the paper's low-level point-to-point task (SPEC section 4), CW plant",
+        WaypointParams,
+        WaypointEnv,
+    ),
+    "docking": Task(
+        "3D CW docking, safe-autonomy-sims 4.2.3 Docking-v0 (docs/tasks.md)",
+        DockingParams,
+        DockingEnv,
+        "jaxsat/Docking-v0",
+    ),
+}
+TASK_NAMES = tuple(TASKS)
+
+
+def task_params(name: str, **params):
+    """The parameter dataclass of task `name` with `params` (validated); ValueError names an
+    unknown task or field and lists the allowed ones."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; tasks: {', '.join(TASK_NAMES)}")
+    cls = TASKS[name].params
+    fields = [f.name for f in dataclasses.fields(cls) if f.init]
+    bad = sorted(set(params) - set(fields))
+    if bad:
+        raise ValueError(
+            f"task {name!r} has no parameter {', '.join(bad)}; parameters: {', '.join(fields)}"
+        )
+    return cls(**params)
+
+
+def make(name: str, **params) -> Env:
+    """The brax Env of task `name` (``TASKS``) with parameters `params`."""
+    p = task_params(name, **params)  # validates the name first
+    return TASKS[name].factory(p)

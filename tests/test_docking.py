@@ -1,0 +1,184 @@
+"""Docking env: the CW step against scipy's expm, the reward terms and end conditions against
+the peer's formulas written out in numpy (safe-autonomy-sims 4.2.3, docs/tasks.md), starts,
+seeded resets, validation and the task registry."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from jaxsat.envs import DockingEnv, DockingParams, make
+from jaxsat.envs.docking import STATUS_NAMES
+
+N, M = 0.001027, 12.0
+
+
+def _cw_zoh(n=N, dt=1.0, m=M):
+    """Independent CW ZOH matrices (Phi (6,6), Gamma (6,3) per N) from the augmented expm."""
+    A = np.zeros((6, 6))
+    A[:3, 3:] = np.eye(3)
+    A[3, 0], A[3, 4], A[4, 3], A[5, 2] = 3 * n * n, 2 * n, -2 * n, -n * n
+    Maug = np.zeros((9, 9))
+    Maug[:6, :6], Maug[3:6, 6:] = A * dt, np.eye(3) * dt / m
+    E = scipy.linalg.expm(Maug)
+    return E[:6, :6], E[:6, 6:]
+
+
+def _peer_step(x, u, t, viol, peer=True, max_time=2000.0):
+    """The peer's step in numpy (gym/docking/docking_v0.py:218-366, reward.py, utils.py) from
+    state x (6,) at time t - 1 under action u -> (state, reward, terms, flags, violation)."""
+    Phi, Gam = _cw_zoh()
+    u = np.clip(u, -1, 1)
+    xn = Phi @ x + Gam @ u
+    d0, d = np.linalg.norm(x[:3]), np.linalg.norm(xn[:3])
+    v0, v = np.linalg.norm(x[3:]), np.linalg.norm(xn[3:])
+    vlim = 0.2 + 2.0 * N * (d - 0.5)
+    a = math.log(2.0) / 100.0
+    dv = abs(v - v0) if peer else np.abs(u).sum() / M
+    w = 1 / M if peer else 0.01
+    docked, crash = d < 0.2 and v < vlim, d < 0.2 and not v < vlim
+    viol = viol + max(v - vlim, 0.0)
+    timeout = t > max_time if peer else (t >= max_time and not (d < 0.2 or d > 1e4 or viol > 5))
+    terms = {
+        "distance_pivot": 2.0 * (math.exp(-a * d) - math.exp(-a * d0)),
+        "delta_v": -w * dv,
+        "velocity_constraint": min(-(v - vlim), 0.0),
+        "success": (1 + (1 - t / max_time)) if docked else 0.0,
+        "timeout": -1.0 if timeout else 0.0,
+        "crash": -1.0 if crash else 0.0,
+        "out_of_bounds": -1.0 if d > 1e4 else 0.0,
+    }
+    flags = dict(docked=docked, crash=crash, oob=d > 1e4, over=viol > 5, timeout=timeout)
+    return xn, sum(terms.values()), terms, flags, viol
+
+
+@pytest.fixture(scope="module")
+def envs():
+    """(env, jit reset_to, jit step) per mode, float64."""
+    out = {}
+    for mode in ("peer", "fixed"):
+        env = DockingEnv(DockingParams(peer_compatible=mode == "peer", dtype="float64"))
+        out[mode] = (env, jax.jit(env.reset_to), jax.jit(env.step), jax.jit(jax.vmap(env.reset)))
+    return out
+
+
+@pytest.mark.parametrize("mode", ["peer", "fixed"])
+def test_step_matches_cw_expm_and_peer_reward(envs, mode):
+    env, reset_to, step, _ = envs[mode]
+    rng = np.random.default_rng(3)
+    x = np.array([80.0, -60.0, 45.0, 0.05, -0.1, 0.02])
+    s = reset_to(jnp.asarray(x), jax.random.PRNGKey(0))
+    np.testing.assert_allclose(s.obs[:6], x)
+    assert s.obs[6] == pytest.approx(np.linalg.norm(x[3:]))
+    assert s.obs[7] == pytest.approx(0.2 + 2 * N * (np.linalg.norm(x[:3]) - 0.5))
+    viol = 0.0
+    for k in range(5):
+        u = rng.uniform(-1.3, 1.3, 3)  # clipping included
+        s = step(s, jnp.asarray(u))
+        x, r, terms, _, viol = _peer_step(x, u, k + 1.0, viol, peer=mode == "peer")
+        np.testing.assert_allclose(s.obs[:6], x, rtol=1e-12, atol=1e-12)
+        assert float(s.reward) == pytest.approx(r, abs=1e-12)
+        for name, val in terms.items():
+            assert float(s.info[name]) == pytest.approx(val, abs=1e-12), name
+        assert float(s.done) == 0 and STATUS_NAMES[int(s.info["status"])] == "Running"
+
+
+# (start, expected peer status, terminated, truncated) on constructed states
+CASES = {
+    "docked": ([0.3, 0.0, 0.0, -0.15, 0.0, 0.0], "Success", True, False),
+    "crash": ([0.5, 0.0, 0.0, -0.4, 0.0, 0.0], "Crash", True, False),
+    "out_of_bounds": ([9999.5, 0.0, 0.0, 1.0, 0.0, 0.0], "Out of Bounds", False, True),
+    "violation": ([100.0, 0.0, 0.0, 0.0, 6.0, 0.0], "Max Velocity Violation", False, True),
+    # crash and violation at once: the peer's truncation status overwrites the crash
+    "crash_and_violation": ([6.1, 0.0, 0.0, -6.0, 0.0, 0.0], "Max Velocity Violation", True, True),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+@pytest.mark.parametrize("mode", ["peer", "fixed"])
+def test_end_conditions(envs, mode, case):
+    env, reset_to, step, _ = envs[mode]
+    start, status, term, trunc = CASES[case]
+    s = step(reset_to(jnp.asarray(start), jax.random.PRNGKey(0)), jnp.zeros(3))
+    _, r, terms, flags, _ = _peer_step(np.asarray(start), np.zeros(3), 1.0, 0.0, mode == "peer")
+    assert STATUS_NAMES[int(s.info["status"])] == status
+    if mode == "fixed":  # every failure terminates; only the time limit truncates
+        term, trunc = True, False
+    assert bool(s.info["terminated"]) == term and bool(s.info["truncated"]) == trunc
+    assert float(s.done) == 1.0
+    assert float(s.reward) == pytest.approx(r, abs=1e-12)
+    assert float(s.metrics["success"]) == flags["docked"]
+    if case == "docked":
+        assert float(s.info["success"]) == pytest.approx(2.0 - 1.0 / 2000.0)
+
+
+@pytest.mark.parametrize("mode", ["peer", "fixed"])
+def test_time_limit(mode):
+    """The peer truncates at t > max_time (one step more); the default at t >= max_time."""
+    p = DockingParams(peer_compatible=mode == "peer", max_time=3.0, dtype="float64")
+    env = DockingEnv(p)
+    step = jax.jit(env.step)
+    s = env.reset_to(jnp.array([120.0, 0, 0, 0, 0, 0]), jax.random.PRNGKey(0))
+    ends = []
+    for _ in range(5):
+        s = step(s, jnp.zeros(3))
+        ends.append(float(s.done))
+    k = ends.index(1.0) + 1
+    assert k == p.max_steps == (4 if mode == "peer" else 3)
+    assert STATUS_NAMES[int(s.info["status"])] == "Timeout"
+    assert bool(s.info["truncated"]) and not bool(s.info["terminated"])
+    assert float(s.info["time_limit"]) == 1.0 and float(s.info["timeout"]) == -1.0
+
+
+@pytest.mark.parametrize("mode", ["peer", "fixed"])
+def test_starts_and_seeded_resets(envs, mode):
+    env, _, _, vreset = envs[mode]
+    keys = jax.random.split(jax.random.PRNGKey(7), 2000)
+    s = vreset(keys)
+    np.testing.assert_array_equal(np.asarray(vreset(keys).obs), np.asarray(s.obs))  # bitwise
+    assert not np.array_equal(np.asarray(vreset(keys + 1).obs), np.asarray(s.obs))
+    obs = np.asarray(s.obs)
+    r, v = np.linalg.norm(obs[:, :3], axis=1), np.linalg.norm(obs[:, 3:6], axis=1)
+    assert r.min() >= 100.0 - 1e-9 and r.max() <= 150.0 + 1e-9
+    assert v.min() >= 0.0 and v.max() <= 0.8 + 1e-12
+    np.testing.assert_allclose(obs[:, 6], v)
+    cz, cvz = obs[:, 2] / r, obs[:, 5] / np.maximum(v, 1e-12)
+    if mode == "peer":  # the peer's quirk: z >= 0 and vz >= 0 only
+        assert cz.min() >= 0.0 and cvz.min() >= 0.0
+    else:  # isotropic: cos(polar) ~ U(-1, 1): mean 0, variance 1/3 (2000 draws: 5 sigma)
+        for c in (cz, cvz):
+            assert abs(c.mean()) < 5 * math.sqrt(1 / 3 / 2000)
+            assert abs(c.var() - 1 / 3) < 5 * math.sqrt(4 / 45 / 2000)
+
+
+def test_bad_inputs_are_refused():
+    with pytest.raises(ValueError, match="docking_radius"):
+        DockingParams(docking_radius=-1.0)
+    with pytest.raises(ValueError, match="start_radius"):
+        DockingParams(start_radius=(100.0, 20000.0))
+    with pytest.raises(ValueError, match="pivot_ratio"):
+        DockingParams(pivot_ratio=1.0)
+    with pytest.raises(ValueError, match="peer_compatible"):
+        DockingParams(peer_compatible="yes")
+    env = DockingEnv()
+    with pytest.raises(ValueError, match="deputy"):
+        env.reset_to(np.zeros(5), jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="max_distance"):
+        env.reset_to(np.array([2e4, 0, 0, 0, 0, 0.0]), jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="reset option"):
+        env.start_from_options({"deputy": [1.0, 2.0, np.nan, 0, 0, 0]})
+
+
+def test_registry():
+    assert isinstance(make("docking"), DockingEnv)
+    assert make("docking", peer_compatible=True).params.max_steps == 2001
+    assert make("waypoint", success_radius=15.0).params.success_radius == 15.0
+    with pytest.raises(ValueError, match="unknown task 'nope'; tasks: waypoint, docking"):
+        make("nope")
+    with pytest.raises(ValueError, match="no parameter bogus; parameters: n, mass"):
+        make("docking", bogus=1)
