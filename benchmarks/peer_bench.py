@@ -8,6 +8,15 @@ actions, reset on episode end; env steps/s. rta-filter: run-time-assurance's
 ``Docking3dExplicitOptimizationRTA.filter_control`` on random docking states (positions within
 1 km, speeds within 2 m/s) and random desired thrusts; filter calls/s (one deputy per call).
 Each: a warm-up (its JIT compiles) and then the median over repeats of a timed window.
+
+    .benchvenvs/sas/bin/python benchmarks/peer_bench.py docking-trace --seeds 50 --steps 200
+
+docking-trace (for benchmarks/peer_parity.py): per seed s, ``Docking-v0`` reset(seed=s), then
+up to --steps uniform actions in [-a, a]^3 (a = --action-scale; float32, drawn from
+``np.random.default_rng(10_000 + s)``) until the episode ends (--near: the deputy is first
+placed 1-4 m out along its start direction, closing at 0.02-0.4 m/s, so episodes dock or
+crash): the start state, the actions, and per step the deputy's float64 state, the
+observation, the reward, terminated, truncated and the status.
 Prints one JSON line. Uses only the peer's own packages and numpy.
 """
 
@@ -90,12 +99,69 @@ def rta_filter(seconds: float, repeats: int) -> dict:
     )
 
 
+def docking_trace(seeds: int, steps: int, scale: float = 1.0, near: bool = False) -> dict:
+    import importlib.metadata
+
+    import gymnasium
+    import safe_autonomy_sims.gym  # noqa: F401  (registers Docking-v0)
+
+    env = gymnasium.make("Docking-v0").unwrapped
+    runs = []
+    for seed in range(seeds):
+        env.reset(seed=seed)
+        rng = np.random.default_rng(10_000 + seed)
+        if near:  # 1-4 m out along the reset's direction, closing at 0.02-0.4 m/s
+            e = env.deputy.position / np.linalg.norm(env.deputy.position)
+            d, v = rng.uniform(1.0, 4.0), rng.uniform(0.02, 0.4)
+            env.deputy.state = np.concatenate([d * e, -v * e])
+        start = env.deputy.state.tolist()
+        acts, states, obs, rew, term, trunc = [], [], [], [], [], []
+        status = "Running"
+        for _ in range(steps):
+            a = (scale * rng.uniform(-1.0, 1.0, 3)).astype(np.float32)
+            o, r, te, tr, info = env.step(a)
+            acts.append(a.tolist())
+            states.append(env.deputy.state.tolist())
+            obs.append(np.asarray(o, np.float64).tolist())
+            rew.append(float(r))
+            term.append(bool(te))
+            trunc.append(bool(tr))
+            status = info["status"]
+            if te or tr:
+                break
+        runs.append(
+            {
+                "seed": seed,
+                "start": start,
+                "actions": acts,
+                "states": states,
+                "obs": obs,
+                "reward": rew,
+                "terminated": term,
+                "truncated": trunc,
+                "status": status if (term[-1] or trunc[-1]) else "Running",
+            }
+        )
+    versions = {
+        k: importlib.metadata.version(k)
+        for k in ("safe-autonomy-sims", "safe-autonomy-simulation", "gymnasium", "numpy", "scipy")
+    }
+    return {"versions": versions, "python": sys.version.split()[0], "runs": runs}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("which", choices=["docking-env", "rta-filter"])
+    ap.add_argument("which", choices=["docking-env", "rta-filter", "docking-trace"])
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--action-scale", type=float, default=1.0)
+    ap.add_argument("--near", action="store_true", help="start 1-4 m out, closing")
     a = ap.parse_args(argv)
+    if a.which == "docking-trace":
+        print(json.dumps(docking_trace(a.seeds, a.steps, a.action_scale, a.near)))
+        return 0
     fn = docking_env if a.which == "docking-env" else rta_filter
     print(json.dumps(fn(a.seconds, a.repeats)))
     return 0

@@ -1,0 +1,169 @@
+"""Step-for-step parity of jaxsat's docking (peer_compatible=True) with safe-autonomy-sims.
+
+    python benchmarks/peer_parity.py [--seeds 50] [--steps 200] [--dtype float32]
+
+Installs safe-autonomy-sims 4.2.3 into .benchvenvs/sas once (as ``benchmarks/run.py --peers``:
+safe-autonomy-simulation 2.2.1 and its dependencies, then the sims package with --no-deps; it
+needs Python 3.10) and runs ``benchmarks/peer_bench.py docking-trace`` there in a subprocess:
+per seed the peer's ``Docking-v0`` reset(seed) start and its response to a sequence of uniform
+random actions. jaxsat's ``make("docking", peer_compatible=True)`` then starts from the same
+state (``reset_to``) and takes the same actions (all seeds in one jit(vmap(scan))); jaxsat never
+imports the peer. Three families of episodes, each --seeds long: full-range actions (episodes
+end by the summed speed-limit violation), actions scaled by 0.1 (many run all --steps), and
+starts 1-4 m from the chief closing at 0.02-0.4 m/s with actions scaled by 0.01 (they dock or
+crash). Per family, over every step both took: the largest position, velocity, observation and
+reward difference, and whether every end step and end status agree. Exit status 1 when a bound
+fails (positions 1e-3 m, velocities 1e-5 m/s, rewards 1e-4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from run import ROOT, ensure_peer
+
+from jaxsat.envs import make
+from jaxsat.envs.docking import STATUS_NAMES
+
+HERE = Path(__file__).resolve().parent
+BOUNDS = {"position_m": 1e-3, "velocity_m_s": 1e-5, "reward": 1e-4}
+FAMILIES = {"uniform": (1.0, False), "small": (0.1, False), "near": (0.01, True)}
+
+
+def peer_trace(py: Path, seeds: int, steps: int, scale: float, near: bool) -> dict:
+    cmd = [str(py), str(HERE / "peer_bench.py"), "docking-trace", "--seeds", str(seeds)]
+    cmd += ["--steps", str(steps), "--action-scale", str(scale)] + (["--near"] if near else [])
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if p.returncode:
+        raise SystemExit(f"peer trace failed: {p.stderr.strip()[-400:]}")
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def jaxsat_trace(env, starts: np.ndarray, actions: np.ndarray):
+    """starts (S, 6), actions (S, T, 3) -> per-step states (S, T, 6), obs (S, T, 8), rewards,
+    terminated, truncated, status (S, T)."""
+
+    def one(start, acts):
+        s0 = env.reset_to(start, jax.random.PRNGKey(0))
+
+        def body(s, a):
+            s = env.step(s, a)
+            rel = env.plant.true_state(s.pipeline_state.plant)[0]
+            out = (rel, s.obs, s.reward, s.info["terminated"], s.info["truncated"])
+            return s, out + (s.info["status"],)
+
+        return jax.lax.scan(body, s0, acts)[1]
+
+    dt = env.params.dtype
+    run = jax.jit(jax.vmap(one))
+    out = run(jnp.asarray(starts, dt), jnp.asarray(actions, dt))
+    return [np.asarray(x) for x in out]
+
+
+def compare(env, trace: dict, steps: int) -> dict:
+    runs = trace["runs"]
+    S = len(runs)
+    starts = np.array([r["start"] for r in runs])
+    actions = np.zeros((S, steps, 3), np.float32)
+    for i, r in enumerate(runs):
+        actions[i, : len(r["actions"])] = r["actions"]
+    t0 = time.perf_counter()
+    states, obs, rew, term, trunc, status = jaxsat_trace(env, starts, actions)
+    worst = {"position_m": 0.0, "velocity_m_s": 0.0, "obs": 0.0, "reward": 0.0}
+    end_ok = status_ok = 0
+    ends = {}
+    for i, r in enumerate(runs):
+        k = len(r["actions"])
+        ps = np.array(r["states"])
+        worst["position_m"] = max(
+            worst["position_m"], float(np.abs(states[i, :k, :3] - ps[:, :3]).max())
+        )
+        worst["velocity_m_s"] = max(
+            worst["velocity_m_s"], float(np.abs(states[i, :k, 3:] - ps[:, 3:]).max())
+        )
+        worst["obs"] = max(worst["obs"], float(np.abs(obs[i, :k] - np.array(r["obs"])).max()))
+        worst["reward"] = max(
+            worst["reward"], float(np.abs(rew[i, :k] - np.array(r["reward"])).max())
+        )
+        done = (term[i] > 0) | (trunc[i] > 0)
+        j_end = int(np.argmax(done)) + 1 if done.any() else None
+        peer_end = k if (r["terminated"][-1] or r["truncated"][-1]) else None
+        if j_end == peer_end:
+            end_ok += 1
+        mine = STATUS_NAMES[int(status[i, k - 1])]
+        same = mine == r["status"] and bool(term[i, k - 1]) == r["terminated"][-1]
+        same &= bool(trunc[i, k - 1]) == r["truncated"][-1]
+        status_ok += same
+        ends[r["status"]] = ends.get(r["status"], 0) + 1
+    return {
+        "episodes": S,
+        "steps_compared": int(sum(len(r["actions"]) for r in runs)),
+        "end_statuses": ends,
+        "worst": worst,
+        "end_step_agree": end_ok,
+        "end_status_agree": status_ok,
+        "jaxsat_seconds": time.perf_counter() - t0,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
+    ap.add_argument("--json", type=Path, default=None, help="also write the result here")
+    a = ap.parse_args(argv)
+    if a.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    py, why = ensure_peer("sas", lambda s: print(s, file=sys.stderr, flush=True))
+    if py is None:
+        print(f"peer not available: {why}", file=sys.stderr)
+        return 2
+    env = make("docking", peer_compatible=True, dtype=a.dtype)
+    res = {"dtype": a.dtype, "seeds": a.seeds, "steps": a.steps, "families": {}}
+    ok = True
+    for name, (scale, near) in FAMILIES.items():
+        trace = peer_trace(py, a.seeds, a.steps, scale, near)
+        res["peer"] = {"versions": trace["versions"], "python": trace["python"]}
+        c = compare(env, trace, a.steps)
+        res["families"][name] = c
+        ok &= all(c["worst"][k] <= b for k, b in BOUNDS.items())
+        ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
+        print(f"{name:>8}: {json.dumps(c)}", file=sys.stderr)
+    res["machine"] = {"cpu": _cpu(), "load": _load(), "python": platform.python_version()}
+    res["jax"] = jax.__version__
+    res["pass"] = bool(ok)
+    print(json.dumps(res, indent=1))
+    if a.json:
+        a.json.write_text(json.dumps(res, indent=1) + "\n")
+    return 0 if ok else 1
+
+
+def _cpu() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        return next(ln.split(":", 1)[1].strip() for ln in out.splitlines() if "Model name" in ln)
+    except (OSError, StopIteration):
+        return platform.processor()
+
+
+def _load() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?"
+
+
+if __name__ == "__main__":
+    sys.exit(main())
