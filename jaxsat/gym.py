@@ -1,4 +1,14 @@
-"""Gymnasium adapters over the jitted WaypointEnv, for RL libraries outside the JAX ecosystem.
+"""Gymnasium adapters over the jitted envs, for RL libraries outside the JAX ecosystem.
+
+    env = TaskGymEnv("docking", render_mode="rgb_array")    # any registered task with a gym id
+    register_envs()                                          # gymnasium ids of the task registry
+    env = gymnasium.make("jaxsat/Docking-v0")                # after register_envs()
+    env = gymnasium.make("jaxsat.gym_ids:jaxsat/Docking-v0") # in a fresh process
+
+``TaskGymEnv`` wraps a task of ``jaxsat.envs.make`` (its observation, action in [-1, 1], reward,
+``terminated``/``truncated`` from ``info``, ``reset(options=...)`` through the task's
+``start_from_options``, an ``rgb_array`` render: top (x-y) and side (x-z) views of the Hill
+frame); keys come from the gymnasium seed, so a seeded reset is reproducible.
 
     env = WaypointGymEnv()                       # gymnasium.Env, one environment
     obs, info = env.reset(seed=0)
@@ -29,10 +39,18 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from jaxsat.envs.registry import TASKS, make
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
 from jaxsat.loop import tree_where
 
-__all__ = ["WaypointGymEnv", "WaypointVectorEnv", "observation_space"]
+__all__ = [
+    "TaskGymEnv",
+    "WaypointGymEnv",
+    "WaypointVectorEnv",
+    "observation_space",
+    "register_envs",
+    "render_views",
+]
 
 _ACT_SPACE = spaces.Box(-1.0, 1.0, (3,), np.float32)
 
@@ -170,3 +188,90 @@ class WaypointVectorEnv(VectorEnv):
         info["_final_obs"] = done
         obs = np.asarray(self._state.obs, np.float32)
         return obs, np.asarray(s.reward, np.float32), terminated, truncated, info
+
+
+def register_envs() -> tuple[str, ...]:
+    """Register every task of ``jaxsat.envs.registry.TASKS`` with a ``gym_id`` as a gymnasium
+    id (``TaskGymEnv``; idempotent) -> the ids. gymnasium >= 1.0 loads no plugin entry points,
+    so a process registers by calling this or by naming ``jaxsat.gym_ids`` in the id."""
+    ids = []
+    for name, task in TASKS.items():
+        if task.gym_id is None:
+            continue
+        if task.gym_id not in gymnasium.registry:
+            gymnasium.register(
+                id=task.gym_id, entry_point="jaxsat.gym:TaskGymEnv", kwargs={"task": name}
+            )
+        ids.append(task.gym_id)
+    return tuple(ids)
+
+
+_VIEW = 160  # pixels per view
+
+
+def render_views(pos: np.ndarray, half_width: float) -> np.ndarray:
+    """RGB image (160, 320, 3) uint8: top (x-y) and side (x-z) views of the Hill frame, the
+    chief (white) at the centre, the deputies pos (A, 3) m as red dots, +-half_width m shown
+    (widened to keep every deputy in view)."""
+    pos = np.asarray(pos, np.float64).reshape(-1, 3)
+    w = max(half_width, 1.1 * float(np.abs(pos).max(initial=0.0)))
+    img = np.full((_VIEW, 2 * _VIEW, 3), 16, np.uint8)
+    img[_VIEW // 2, :] = img[:, _VIEW // 2] = img[:, _VIEW + _VIEW // 2] = 60  # axes
+    img[:, _VIEW] = 120  # divider
+
+    def pix(a, b, panel):
+        col = int(np.clip((a / w + 1) * 0.5 * (_VIEW - 1), 0, _VIEW - 1)) + panel * _VIEW
+        row = int(np.clip((1 - b / w) * 0.5 * (_VIEW - 1), 0, _VIEW - 1))
+        return row, col
+
+    for panel in (0, 1):
+        r, c = pix(0.0, 0.0, panel)
+        img[r - 2 : r + 3, c - 2 : c + 3] = 255
+        for p in pos:
+            r, c = pix(p[0], p[1 + panel], panel)
+            img[max(r - 2, 0) : r + 3, max(c - 2, 0) : c + 3] = (230, 40, 40)
+    return img
+
+
+class TaskGymEnv(gymnasium.Env):
+    """One env of a registered task (``jaxsat.envs.make(task, **params)``) as a
+    ``gymnasium.Env``; reset/step jitted. The task supplies the adapter hooks
+    (``jaxsat.envs.registry``)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, task: str, render_mode: str | None = None, **params):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.env = env = make(task, **params)
+        self.render_mode = render_mode
+        low, high = env.observation_bounds()
+        self.observation_space = spaces.Box(
+            np.asarray(low, np.float32), np.asarray(high, np.float32), dtype=np.float32
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (env.action_size,), np.float32)
+        self._reset = jax.jit(env.reset)
+        self._reset_to = jax.jit(env.reset_to)
+        self._step = jax.jit(env.step)
+        self._state = None
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        start = self.env.start_from_options(options) if options else None
+        key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
+        self._state = self._reset(key) if start is None else self._reset_to(start, key)
+        return np.asarray(self._state.obs, np.float32), self.env.episode_info(self._state)
+
+    def step(self, action):
+        if self._state is None:
+            raise RuntimeError("TaskGymEnv.step called before reset")
+        a = _check_action(action, self.action_space.shape)
+        s = self._state = self._step(self._state, jnp.asarray(a))
+        term, trunc = bool(s.info["terminated"] > 0), bool(s.info["truncated"] > 0)
+        obs = np.asarray(s.obs, np.float32)
+        return obs, float(s.reward), term, trunc, self.env.episode_info(s)
+
+    def render(self):
+        if self.render_mode is None or self._state is None:
+            return None
+        return render_views(*self.env.render_positions(self._state))

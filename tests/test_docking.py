@@ -182,3 +182,65 @@ def test_registry():
         make("nope")
     with pytest.raises(ValueError, match="no parameter bogus; parameters: n, mass"):
         make("docking", bogus=1)
+
+
+# --- gymnasium ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def gym_docking():
+    import gymnasium
+
+    from jaxsat.gym import register_envs
+
+    assert "jaxsat/Docking-v0" in register_envs()
+    return gymnasium.make("jaxsat/Docking-v0", render_mode="rgb_array")
+
+
+def test_gym_docking_passes_env_checker(gym_docking):
+    from gymnasium.utils.env_checker import check_env
+
+    assert gym_docking.spec.id == "jaxsat/Docking-v0"
+    check_env(gym_docking.unwrapped)  # render check included (rgb_array)
+    gym_docking.reset(seed=0)
+    img = gym_docking.render()
+    assert img.shape == (160, 320, 3) and img.dtype == np.uint8
+
+
+def test_gym_docking_reset_options_and_seeds(gym_docking):
+    env = gym_docking.unwrapped
+    a, _ = env.reset(seed=5)
+    b, _ = env.reset(seed=5)
+    c, _ = env.reset(seed=6)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+    x = np.array([0.3, 0.0, 0.0, -0.15, 0.0, 0.0])
+    obs, info = env.reset(seed=0, options={"deputy": x})
+    np.testing.assert_allclose(obs[:6], x, rtol=1e-6)
+    assert info["status"] == "Running"
+    obs, r, term, trunc, info = env.step(np.zeros(3, np.float32))
+    assert term and not trunc and info["status"] == "Success"
+    assert r == pytest.approx(_peer_step(x, np.zeros(3), 1.0, 0.0, peer=False)[1], abs=1e-5)
+    with pytest.raises(ValueError, match="reset options must be"):
+        env.reset(options={"start": [0.0] * 6})
+
+
+def test_gym_id_in_a_fresh_process():
+    """A fresh process makes the env from its id alone (gymnasium imports jaxsat.gym_ids)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = (
+        "import gymnasium\n"
+        "from gymnasium.utils.env_checker import check_env\n"
+        "env = gymnasium.make('jaxsat.gym_ids:jaxsat/Docking-v0', render_mode='rgb_array')\n"
+        "check_env(env.unwrapped)\n"
+        "print(env.spec.id, env.observation_space.shape)\n"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip().splitlines()[-1] == "jaxsat/Docking-v0 (8,)"

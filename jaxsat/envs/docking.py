@@ -415,13 +415,16 @@ class DockingEnv(Env):
         return deputy.astype(self.params.dtype)
 
     def episode_info(self, state: State) -> dict[str, Any]:
-        """Host-side info of a state: the status name, the reward terms, t and delta-v."""
+        """Host-side info of a state, laid out as the peer's (docking_v0.py:272-273): the last
+        step's ``reward_components`` and the ``status`` name, plus the time ``time_s`` and the
+        episode's thruster ``delta_v`` (m/s) so far."""
         ds = state.pipeline_state
-        info = {k: float(state.info[k]) for k in self.reward_terms}
-        info["status"] = STATUS_NAMES[int(state.info["status"])]
-        info["time_s"] = float(self.plant.elapsed(ds.plant))
-        info["delta_v"] = float(ds.delta_v)
-        return info
+        return {
+            "reward_components": {k: float(state.info[k]) for k in self.reward_terms},
+            "status": STATUS_NAMES[int(state.info["status"])],
+            "time_s": float(self.plant.elapsed(ds.plant)),
+            "delta_v": float(ds.delta_v),
+        }
 
     def render_positions(self, state: State) -> tuple[np.ndarray, float]:
         """Deputy positions (A, 3) m to draw and the half-width of the view, m."""
