@@ -32,23 +32,26 @@ import numpy as np
 
 
 def _measure(fn, seconds: float, repeats: int, tool: str, what: str) -> dict:
-    """Warm fn up (5 calls), then its calls/s over `repeats` windows of `seconds` -> result row.
+    """Warm fn up (5 calls), then its calls per wall second (``rate``) and per CPU second of
+    this process (``cpu_rate``) over `repeats` windows of `seconds` -> result row.
 
     fn() does a chunk of work and returns how many operations it did.
     """
     for _ in range(5):
         fn()
-    rates = []
+    rates, cpu_rates = [], []
     for _ in range(repeats):
-        n, t0 = 0, time.perf_counter()
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
         while (el := time.perf_counter() - t0) < seconds:
             n += fn()
         rates.append(n / el)
+        cpu_rates.append(n / max(time.process_time() - c0, 1e-9))
     return {
         "tool": tool,
         "what": what,
         "rate": statistics.median(rates),
         "rates": rates,
+        "cpu_rate": statistics.median(cpu_rates),
         "python": sys.version.split()[0],
     }
 

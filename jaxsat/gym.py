@@ -260,13 +260,15 @@ class TaskGymEnv(gymnasium.Env):
         start = self.env.start_from_options(options) if options else None
         key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
         self._state = self._reset(key) if start is None else self._reset_to(start, key)
-        return np.asarray(self._state.obs, np.float32), self.env.episode_info(self._state)
+        host = jax.device_get(self._state)  # one transfer
+        return np.asarray(host.obs, np.float32), self.env.episode_info(host)
 
     def step(self, action):
         if self._state is None:
             raise RuntimeError("TaskGymEnv.step called before reset")
         a = _check_action(action, self.action_space.shape)
-        s = self._state = self._step(self._state, jnp.asarray(a))
+        self._state = self._step(self._state, a)
+        s = jax.device_get(self._state)  # one transfer
         term, trunc = bool(s.info["terminated"] > 0), bool(s.info["truncated"] > 0)
         obs = np.asarray(s.obs, np.float32)
         return obs, float(s.reward), term, trunc, self.env.episode_info(s)
