@@ -16,7 +16,8 @@ up to --steps uniform actions in [-a, a]^3 (a = --action-scale; float32, drawn f
 ``np.random.default_rng(10_000 + s)``) until the episode ends (--near: the deputy is first
 placed 1-4 m out along its start direction, closing at 0.02-0.4 m/s, so episodes dock or
 crash): the start state, the actions, and per step the deputy's float64 state, the
-observation, the reward, terminated, truncated and the status.
+observation, the reward, terminated, truncated and the status. multidocking-trace: the same
+for the PettingZoo ``MultiDockingEnv`` (--agents deputies; actions (agents, 3) per step).
 Prints one JSON line. Uses only the peer's own packages and numpy.
 """
 
@@ -152,18 +153,79 @@ def docking_trace(seeds: int, steps: int, scale: float = 1.0, near: bool = False
     return {"versions": versions, "python": sys.version.split()[0], "runs": runs}
 
 
+def multidocking_trace(
+    seeds: int, steps: int, scale: float = 1.0, near: bool = False, agents: int = 2
+) -> dict:
+    import importlib.metadata
+
+    from safe_autonomy_sims.pettingzoo import MultiDockingEnv
+
+    runs = []
+    for seed in range(seeds):
+        # a fresh env per episode: the peer never resets its per-agent status
+        # (multidocking_v0.py:193, not in reset), so a reused one reports stale statuses
+        env = MultiDockingEnv(num_agents=agents)
+        env.reset(seed=seed)
+        rng = np.random.default_rng(10_000 + seed)
+        names = list(env.possible_agents)
+        if near:  # as docking-trace --near, per deputy
+            for a in names:
+                dep = env.deputies[a]
+                e = dep.position / np.linalg.norm(dep.position)
+                d, v = rng.uniform(1.0, 4.0), rng.uniform(0.02, 0.4)
+                dep.state = np.concatenate([d * e, -v * e])
+        start = [env.deputies[a].state.tolist() for a in names]
+        acts, states, obs, rew, term, trunc = [], [], [], [], [], []
+        status = ["Running"] * agents
+        for _ in range(steps):
+            a = (scale * rng.uniform(-1.0, 1.0, (agents, 3))).astype(np.float32)
+            o, r, te, tr, info = env.step({n: a[i] for i, n in enumerate(names)})
+            acts.append(a.tolist())
+            states.append([env.deputies[n].state.tolist() for n in names])
+            obs.append([np.asarray(o[n], np.float64).tolist() for n in names])
+            rew.append([float(r[n]) for n in names])
+            term.append([bool(te[n]) for n in names])
+            trunc.append([bool(tr[n]) for n in names])
+            status = [info[n]["status"] for n in names]
+            if not env.agents:
+                break
+        runs.append(
+            {
+                "seed": seed,
+                "start": start,
+                "actions": acts,
+                "states": states,
+                "obs": obs,
+                "reward": rew,
+                "terminated": term,
+                "truncated": trunc,
+                "status": status,
+                "ended": not env.agents,
+            }
+        )
+    versions = {k: importlib.metadata.version(k) for k in ("safe-autonomy-sims", "pettingzoo")}
+    return {"versions": versions, "python": sys.version.split()[0], "runs": runs}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("which", choices=["docking-env", "rta-filter", "docking-trace"])
+    ap.add_argument(
+        "which", choices=["docking-env", "rta-filter", "docking-trace", "multidocking-trace"]
+    )
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--action-scale", type=float, default=1.0)
     ap.add_argument("--near", action="store_true", help="start 1-4 m out, closing")
+    ap.add_argument("--agents", type=int, default=2, help="multidocking-trace: deputies")
     a = ap.parse_args(argv)
     if a.which == "docking-trace":
         print(json.dumps(docking_trace(a.seeds, a.steps, a.action_scale, a.near)))
+        return 0
+    if a.which == "multidocking-trace":
+        out = multidocking_trace(a.seeds, a.steps, a.action_scale, a.near, a.agents)
+        print(json.dumps(out))
         return 0
     fn = docking_env if a.which == "docking-env" else rta_filter
     print(json.dumps(fn(a.seconds, a.repeats)))

@@ -12,7 +12,9 @@ imports the peer. Three families of episodes, each --seeds long: full-range acti
 end by the summed speed-limit violation), actions scaled by 0.1 (many run all --steps), and
 starts 1-4 m from the chief closing at 0.02-0.4 m/s with actions scaled by 0.01 (they dock or
 crash). Per family, over every step both took: the largest position, velocity, observation and
-reward difference, and whether every end step and end status agree. Exit status 1 when a bound
+reward difference, and whether every end step and end status agree. The same three families
+then run on the peer's PettingZoo ``MultiDockingEnv`` (2 deputies) against
+``make("multi-docking", peer_compatible=True, num_deputies=2)``. Exit status 1 when a bound
 fails (positions 1e-3 m, velocities 1e-5 m/s, rewards 1e-4).
 """
 
@@ -39,8 +41,9 @@ BOUNDS = {"position_m": 1e-3, "velocity_m_s": 1e-5, "reward": 1e-4}
 FAMILIES = {"uniform": (1.0, False), "small": (0.1, False), "near": (0.01, True)}
 
 
-def peer_trace(py: Path, seeds: int, steps: int, scale: float, near: bool) -> dict:
-    cmd = [str(py), str(HERE / "peer_bench.py"), "docking-trace", "--seeds", str(seeds)]
+def peer_trace(py: Path, seeds: int, steps: int, scale: float, near: bool, multi=False) -> dict:
+    which = "multidocking-trace" if multi else "docking-trace"
+    cmd = [str(py), str(HERE / "peer_bench.py"), which, "--seeds", str(seeds)]
     cmd += ["--steps", str(steps), "--action-scale", str(scale)] + (["--near"] if near else [])
     p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if p.returncode:
@@ -48,16 +51,17 @@ def peer_trace(py: Path, seeds: int, steps: int, scale: float, near: bool) -> di
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def jaxsat_trace(env, starts: np.ndarray, actions: np.ndarray):
-    """starts (S, 6), actions (S, T, 3) -> per-step states (S, T, 6), obs (S, T, 8), rewards,
-    terminated, truncated, status (S, T)."""
+def jaxsat_trace(env, starts: np.ndarray, actions: np.ndarray, multi: bool = False):
+    """starts (S, [N,] 6), actions (S, T, [N,] 3) -> per-step states (S, T, [N,] 6), obs
+    (S, T, [N,] 8), rewards, terminated, truncated, status (S, T, [N])."""
 
     def one(start, acts):
         s0 = env.reset_to(start, jax.random.PRNGKey(0))
 
         def body(s, a):
             s = env.step(s, a)
-            rel = env.plant.true_state(s.pipeline_state.plant)[0]
+            rel = env.plant.true_state(s.pipeline_state.plant)
+            rel = rel if multi else rel[0]
             out = (rel, s.obs, s.reward, s.info["terminated"], s.info["truncated"])
             return s, out + (s.info["status"],)
 
@@ -115,6 +119,61 @@ def compare(env, trace: dict, steps: int) -> dict:
     }
 
 
+def compare_multi(env, trace: dict, steps: int) -> dict:
+    """As ``compare`` for MultiDocking-v0 traces (every deputy's state, reward and status)."""
+    runs = trace["runs"]
+    S, N = len(runs), len(runs[0]["start"])
+    starts = np.array([r["start"] for r in runs])
+    actions = np.zeros((S, steps, N, 3), np.float32)
+    for i, r in enumerate(runs):
+        actions[i, : len(r["actions"])] = r["actions"]
+    t0 = time.perf_counter()
+    states, obs, rew, term, trunc, status = jaxsat_trace(env, starts, actions, multi=True)
+    done = np.asarray(jax.device_get(_episode_done(env, starts, actions)))
+    worst = {"position_m": 0.0, "velocity_m_s": 0.0, "obs": 0.0, "reward": 0.0}
+    end_ok = status_ok = 0
+    ends = {}
+    for i, r in enumerate(runs):
+        k = len(r["actions"])
+        ps = np.array(r["states"])
+        d = np.abs(states[i, :k] - ps)
+        worst["position_m"] = max(worst["position_m"], float(d[..., :3].max()))
+        worst["velocity_m_s"] = max(worst["velocity_m_s"], float(d[..., 3:].max()))
+        worst["obs"] = max(worst["obs"], float(np.abs(obs[i, :k] - np.array(r["obs"])).max()))
+        worst["reward"] = max(
+            worst["reward"], float(np.abs(rew[i, :k] - np.array(r["reward"])).max())
+        )
+        j_end = int(np.argmax(done[i])) + 1 if done[i].any() else None
+        end_ok += j_end == (k if r["ended"] else None)
+        mine = [STATUS_NAMES[int(c)] for c in status[i, k - 1]]
+        same = mine == r["status"]
+        same &= [bool(x) for x in term[i, k - 1]] == r["terminated"][-1]
+        same &= [bool(x) for x in trunc[i, k - 1]] == r["truncated"][-1]
+        status_ok += same
+        key = " / ".join(r["status"])
+        ends[key] = ends.get(key, 0) + 1
+    return {
+        "episodes": S,
+        "deputies": N,
+        "steps_compared": int(sum(len(r["actions"]) for r in runs)),
+        "end_statuses": ends,
+        "worst": worst,
+        "end_step_agree": end_ok,
+        "end_status_agree": status_ok,
+        "jaxsat_seconds": time.perf_counter() - t0,
+    }
+
+
+def _episode_done(env, starts, actions):
+    """done (S, T) of the multi-deputy episodes (one flag per step)."""
+
+    def one(start, acts):
+        s0 = env.reset_to(start, jax.random.PRNGKey(0))
+        return jax.lax.scan(lambda s, a: (env.step(s, a),) * 2, s0, acts)[1].done
+
+    return jax.jit(jax.vmap(one))(jnp.asarray(starts, env.params.dtype), jnp.asarray(actions))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -141,6 +200,14 @@ def main(argv=None) -> int:
         ok &= all(c["worst"][k] <= b for k, b in BOUNDS.items())
         ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
         print(f"{name:>8}: {json.dumps(c)}", file=sys.stderr)
+    multi = make("multi-docking", peer_compatible=True, num_deputies=2, dtype=a.dtype)
+    for name, (scale, near) in FAMILIES.items():
+        trace = peer_trace(py, a.seeds, a.steps, scale, near, multi=True)
+        c = compare_multi(multi, trace, a.steps)
+        res["families"]["multi-" + name] = c
+        ok &= all(c["worst"][k] <= b for k, b in BOUNDS.items())
+        ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
+        print(f"multi-{name:>8}: {json.dumps(c)}", file=sys.stderr)
     res["machine"] = {"cpu": _cpu(), "load": _load(), "python": platform.python_version()}
     res["jax"] = jax.__version__
     res["pass"] = bool(ok)

@@ -53,7 +53,8 @@ __all__ = [
     "docking_terms",
 ]
 
-#: info["status"] codes, the peer's status strings (docking_v0.py:168-170)
+#: info["status"] codes, the peer's status strings (docking_v0.py:168-170); "Collision"
+#: (deputy-deputy) only in multi-deputy docking (``jaxsat.envs.multidocking``)
 STATUS_NAMES = (
     "Running",
     "Success",
@@ -61,6 +62,7 @@ STATUS_NAMES = (
     "Out of Bounds",
     "Timeout",
     "Max Velocity Violation",
+    "Collision",
 )
 RUNNING, SUCCESS, CRASH, OUT_OF_BOUNDS, TIMEOUT, VELOCITY = range(6)
 

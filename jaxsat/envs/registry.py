@@ -3,6 +3,7 @@
     env = make("docking")                              # safe-autonomy-sims Docking-v0
     env = make("docking", peer_compatible=True)        # step for step the peer's
     env = make("waypoint", success_radius=15.0)        # the paper's low-level task
+    env = make("multi-docking", num_deputies=3)        # PettingZoo: jaxsat.pettingzoo
 
 ``params`` are the fields of the task's parameter dataclass (validated there). Adding a task:
 its module in ``jaxsat/envs/`` plus one entry in ``TASKS``; a ``gym_id`` makes it a gymnasium
@@ -20,6 +21,7 @@ from typing import Any
 from brax.envs.base import Env
 
 from jaxsat.envs.docking import DockingEnv, DockingParams
+from jaxsat.envs.multidocking import MultiDockingEnv, MultiDockingParams
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
 
 __all__ = ["Task", "TASKS", "TASK_NAMES", "make", "task_params"]
@@ -46,6 +48,11 @@ TASKS: dict[str, Task] = {
         DockingParams,
         DockingEnv,
         "jaxsat/Docking-v0",
+    ),
+    "multi-docking": Task(
+        "N-deputy CW docking with deputy collisions, safe-autonomy-sims MultiDocking-v0",
+        MultiDockingParams,
+        MultiDockingEnv,
     ),
 }
 TASK_NAMES = tuple(TASKS)
