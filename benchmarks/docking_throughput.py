@@ -10,8 +10,11 @@ restarts at once from a fresh start):
   over --repeats runs after a compile run;
 - jaxsat gym: ``jaxsat.gym.TaskGymEnv("docking")``, one env, ``action_space.sample()``, a
   host round trip per step;
-- peer: safe-autonomy-sims 4.2.3 ``Docking-v0`` (``benchmarks/peer_bench.py docking-env`` in
-  its venv .benchvenvs/sas, installed once as ``benchmarks/run.py --peers`` does).
+- jaxsat multi-docking: ``make("multi-docking", num_deputies=2)`` batched as above (an env
+  step moves both deputies);
+- peer: safe-autonomy-sims 4.2.3 ``Docking-v0`` and its PettingZoo ``MultiDockingEnv`` with 2
+  deputies (``benchmarks/peer_bench.py docking-env`` / ``multidocking-env`` in its venv
+  .benchvenvs/sas, installed once as ``benchmarks/run.py --peers`` does).
 Each rate is env steps per CPU-second of its process (``time.process_time``: every thread's
 CPU time, so a rate does not depend on how many cores the run spread over) and per wall
 second. The machine may be shared: the load average is printed with the figures.
@@ -41,15 +44,24 @@ from jaxsat.loop import tree_where
 HERE = Path(__file__).resolve().parent
 
 
-def batched_runner(n_envs: int, steps: int):
-    """run(seed) -> total reward of n_envs envs over `steps` steps with fresh auto-reset."""
-    env = make("docking")
+def batched_runner(n_envs: int, steps: int, deputies: int = 0):
+    """run(seed) -> total reward of n_envs envs over `steps` steps with fresh auto-reset
+    (deputies > 0: multi-docking with that many deputies)."""
+    env = make("multi-docking", num_deputies=deputies) if deputies else make("docking")
+    one = env.single if deputies else env
+    shape = (deputies, 3) if deputies else (3,)
     ids = jnp.arange(n_envs, dtype=jnp.uint32)
     key0 = jax.random.PRNGKey(0)  # the CW plant is deterministic: the loop key is unused
 
     def fresh(seed, count):
-        starts = jax.vmap(env.start_from_uniform)(hash_uniform(seed, count, 6))
-        return jax.vmap(env.reset_to, in_axes=(0, None))(starts, key0)
+        u = hash_uniform(seed, count, 6 * max(deputies, 1))
+        u = u.reshape((n_envs, deputies, 6) if deputies else (n_envs, 6))
+        sample = (
+            jax.vmap(jax.vmap(one.start_from_uniform))
+            if deputies
+            else jax.vmap(one.start_from_uniform)
+        )
+        return jax.vmap(env.reset_to, in_axes=(0, None))(sample(u), key0)
 
     @jax.jit
     def run(seed):
@@ -59,7 +71,8 @@ def batched_runner(n_envs: int, steps: int):
 
         def body(carry, t):
             s, count = carry
-            a = 2.0 * hash_uniform(seeds ^ jnp.uint32(0xA5A5A5A5), t, 3) - 1.0
+            a = 2.0 * hash_uniform(seeds ^ jnp.uint32(0xA5A5A5A5), t, 3 * max(deputies, 1)) - 1.0
+            a = a.reshape((n_envs,) + shape)
             s = jax.vmap(env.step)(s, a)
             done = s.done > 0
             count = count + done.astype(jnp.uint32)
@@ -111,11 +124,11 @@ def gym_rate(seconds: float, repeats: int) -> dict:
     return {"rate": statistics.median(rates), "cpu_rate": statistics.median(cpu_rates)}
 
 
-def peer_rate(seconds: float, repeats: int) -> dict:
+def peer_rate(seconds: float, repeats: int, which: str = "docking-env") -> dict:
     py, why = ensure_peer("sas", lambda s: print(s, file=sys.stderr, flush=True))
     if py is None:
         return {"status": why}
-    cmd = [str(py), str(HERE / "peer_bench.py"), "docking-env", "--seconds", str(seconds)]
+    cmd = [str(py), str(HERE / "peer_bench.py"), which, "--seconds", str(seconds)]
     p = subprocess.run(cmd + ["--repeats", str(repeats)], capture_output=True, text=True, cwd=ROOT)
     if p.returncode:
         return {"status": f"run failed ({p.stderr.strip()[-200:]})"}
@@ -146,19 +159,36 @@ def main(argv=None) -> int:
         print(json.dumps(row), file=sys.stderr, flush=True)
     g = gym_rate(a.seconds, a.repeats)
     res["rows"].append({"what": "jaxsat gym (1 env)", **g})
+    for n in a.envs:
+        wall, cpu, _ = timed(batched_runner(n, a.steps, deputies=2), a.repeats)
+        row = {"what": f"jaxsat multi-docking (2 deputies) batched N={n}", "multi": True}
+        row.update(cpu_rate=n * a.steps / cpu, rate=n * a.steps / wall)
+        res["rows"].append(row)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+    if not a.no_peer:
+        res["peer_multi"] = peer_rate(a.seconds, a.repeats, "multidocking-env")
     res["load_after"] = _load()
     print(f"CPU {res['cpu']}; jax {res['jax']}")
     print(f"load before: {res['load_before']}\nload after:  {res['load_after']}")
-    p_cpu = peer.get("cpu_rate") if peer and peer.get("status") == "ok" else None
+
+    def ok(p):
+        return p.get("cpu_rate") if p and p.get("status") == "ok" else None
+
+    p_cpu, pm_cpu = ok(peer), ok(res.get("peer_multi"))
     print("| run | env steps / CPU-s | env steps / wall-s | / peer (CPU-s) |")
     print("|---|---|---|---|")
     for row in res["rows"]:
-        ratio = f"{row['cpu_rate'] / p_cpu:,.0f}x" if p_cpu else "-"
+        ref = pm_cpu if row.get("multi") else p_cpu
+        ratio = f"{row['cpu_rate'] / ref:,.0f}x" if ref else "-"
         print(f"| {row['what']} | {row['cpu_rate']:,.0f} | {row['rate']:,.0f} | {ratio} |")
-    if p_cpu:
-        print(f"| {peer['tool']} Docking-v0 (1 env) | {p_cpu:,.0f} | {peer['rate']:,.0f} | 1x |")
-    elif peer is not None:
-        print(f"| safe-autonomy-sims Docking-v0 | {peer['status']} | | |")
+    for name, p in (
+        ("Docking-v0 (1 env)", peer),
+        ("MultiDocking (2 deputies, 1 env)", res.get("peer_multi")),
+    ):
+        if ok(p):
+            print(f"| {p['tool']} {name} | {p['cpu_rate']:,.0f} | {p['rate']:,.0f} | 1x |")
+        elif p is not None:
+            print(f"| safe-autonomy-sims {name} | {p['status']} | | |")
     if a.json:
         a.json.write_text(json.dumps(res, indent=1) + "\n")
     return 0

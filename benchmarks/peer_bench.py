@@ -1,10 +1,12 @@
 """Peer tools, timed inside their own virtual environments (run by benchmarks/run.py --peers).
 
     .benchvenvs/sas/bin/python benchmarks/peer_bench.py docking-env [--seconds 5] [--repeats 3]
+    .benchvenvs/sas/bin/python benchmarks/peer_bench.py multidocking-env [--seconds 5]
     .benchvenvs/rta/bin/python benchmarks/peer_bench.py rta-filter  [--seconds 5] [--repeats 3]
 
 docking-env: safe-autonomy-sims' gymnasium ``Docking-v0`` (CW docking, one env), uniform random
-actions, reset on episode end; env steps/s. rta-filter: run-time-assurance's
+actions, reset on episode end; env steps/s. multidocking-env: the same for its PettingZoo
+``MultiDockingEnv`` with 2 deputies (a step moves both). rta-filter: run-time-assurance's
 ``Docking3dExplicitOptimizationRTA.filter_control`` on random docking states (positions within
 1 km, speeds within 2 m/s) and random desired thrusts; filter calls/s (one deputy per call).
 Each: a warm-up (its JIT compiles) and then the median over repeats of a timed window.
@@ -75,6 +77,27 @@ def docking_env(seconds: float, repeats: int) -> dict:
 
     tool = f"safe-autonomy-sims {getattr(safe_autonomy_sims, '__version__', '4.2.3')}"
     return _measure(chunk, seconds, repeats, tool, "Docking-v0 env steps/s (1 env)")
+
+
+def multidocking_env(seconds: float, repeats: int) -> dict:
+    from safe_autonomy_sims.pettingzoo import MultiDockingEnv
+
+    env = MultiDockingEnv(num_agents=2)
+    env.reset(seed=0)
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+    for i, sp in enumerate(spaces.values()):
+        sp.seed(i)
+
+    def chunk():
+        for _ in range(100):
+            env.step({a: spaces[a].sample() for a in env.agents})
+            if not env.agents:
+                env.reset()
+        return 100
+
+    return _measure(
+        chunk, seconds, repeats, "safe-autonomy-sims 4.2.3", "MultiDocking (2 deputies) steps/s"
+    )
 
 
 def rta_filter(seconds: float, repeats: int) -> dict:
@@ -210,7 +233,14 @@ def multidocking_trace(
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument(
-        "which", choices=["docking-env", "rta-filter", "docking-trace", "multidocking-trace"]
+        "which",
+        choices=[
+            "docking-env",
+            "multidocking-env",
+            "rta-filter",
+            "docking-trace",
+            "multidocking-trace",
+        ],
     )
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
@@ -227,7 +257,7 @@ def main(argv=None) -> int:
         out = multidocking_trace(a.seeds, a.steps, a.action_scale, a.near, a.agents)
         print(json.dumps(out))
         return 0
-    fn = docking_env if a.which == "docking-env" else rta_filter
+    fn = {"docking-env": docking_env, "multidocking-env": multidocking_env}.get(a.which, rta_filter)
     print(json.dumps(fn(a.seconds, a.repeats)))
     return 0
 
