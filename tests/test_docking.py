@@ -244,3 +244,18 @@ def test_gym_id_in_a_fresh_process():
     )
     assert p.returncode == 0, p.stderr[-2000:]
     assert p.stdout.strip().splitlines()[-1] == "jaxsat/Docking-v0 (8,)"
+
+
+def test_runs_under_brax_training_wrappers():
+    """brax's Vmap and Episode wrappers (PPO's): a metric added outside (brax's acting adds
+    "reward") survives the step; the time limit is flagged for truncation."""
+    from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
+
+    env = EpisodeWrapper(VmapWrapper(DockingEnv(DockingParams(max_time=3.0))), 10, 1)
+    s = env.reset(jax.random.split(jax.random.PRNGKey(0), 4))
+    s = s.replace(metrics={**s.metrics, "reward": jnp.zeros(4)})
+    step = jax.jit(env.step)
+    for _ in range(3):
+        s = step(s, jnp.zeros((4, 3)))
+    assert s.done.tolist() == [1.0] * 4
+    assert "reward" in s.metrics and s.info["time_limit"].tolist() == [1.0] * 4

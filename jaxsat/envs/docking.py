@@ -367,7 +367,8 @@ class DockingEnv(Env):
         info["terminated"] = term.astype(dt)
         info["truncated"] = trunc.astype(dt)
         info["time_limit"] = (trunc & ~term).astype(dt)  # brax bootstraps here
-        metrics = {
+        metrics = dict(state.metrics)  # keeps what wrappers added (brax: "reward")
+        metrics |= {
             "success": f["docked"].astype(dt),
             "crash": f["crash"].astype(dt),
             "out_of_bounds": f["oob"].astype(dt),

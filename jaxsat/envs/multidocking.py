@@ -177,7 +177,8 @@ class MultiDockingEnv(Env):
         info["status"] = status
         info["terminated"] = term.astype(dt)
         info["truncated"] = trunc.astype(dt)
-        metrics = {
+        metrics = dict(state.metrics)  # keeps what wrappers added (brax: "reward")
+        metrics |= {
             "success": (done & (status == SUCCESS).all()).astype(dt),
             "collision": collide.any().astype(dt),
         }
