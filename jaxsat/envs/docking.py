@@ -18,14 +18,15 @@ End         docked: d < docking_radius and |v| < v_lim; crash: d < docking_radiu
 Status      info["status"]: 0 running, 1 success, 2 crash, 3 out of bounds, 4 timeout,
             5 max velocity violation (``STATUS_NAMES``).
 
-``DockingParams(peer_compatible=True)`` reproduces the peer step for step (its file:line in
-docs/tasks.md): starts on the z >= 0 half-sphere only (its polar_to_cartesian gives
+``DockingParams(peer_compatible=True)`` reproduces the peer step for step (in float64; its
+file:line in docs/tasks.md): starts on the z >= 0 half-sphere only (its polar_to_cartesian gives
 z = r cos(phi) with phi ~ U(-pi/2, pi/2)), dV is the change of speed ||v| - |v_prev|| weighted
 1/m, the time limit is t > max_time (2001 steps), and out of bounds and the velocity
 violation are truncations. The default corrects these: starts isotropic on the full sphere,
 dV = sum_k |F_k| dt / m (the thrusters' delta-v), 2000 steps, and every failure is a
-termination (``info["truncation"]`` only at the time limit). The dynamics is the exact CW step
-in both (the peer integrates with RK45, ~1e-6 m from it per episode; docs/tasks.md).
+termination (``info["truncated"]`` and ``info["time_limit"]`` only at the time limit). The
+dynamics is the exact CW step in both (the peer integrates with RK45: 1e-11 m apart over 200
+steps, measured in docs/tasks.md).
 """
 
 from __future__ import annotations
