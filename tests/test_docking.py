@@ -259,3 +259,24 @@ def test_runs_under_brax_training_wrappers():
         s = step(s, jnp.zeros((4, 3)))
     assert s.done.tolist() == [1.0] * 4
     assert "reward" in s.metrics and s.info["time_limit"].tolist() == [1.0] * 4
+
+
+def test_cw_increment_form_keeps_float32_drift_small():
+    """CWPlant(increment=True) (the docking envs' plant): the same step as Phi rel + Gamma u,
+    whose float32 rounding stays ~1e-4 m over 200 steps at 150 m (the matrix form's, ~1e-3)."""
+    from jaxsat.plants.cw import CWPlant
+
+    Phi, Gam = _cw_zoh()
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.uniform(-150, 150, (64, 3)), rng.uniform(-0.08, 0.08, (64, 3))], 1)
+    us = rng.uniform(-0.1, 0.1, (200, 64, 3))
+    plants = {dt: CWPlant(n=N, mass=M, dtype=dt, increment=True) for dt in ("float32", "float64")}
+    step = {dt: jax.jit(p.step) for dt, p in plants.items()}
+    s = {dt: p.init(jnp.asarray(x)) for dt, p in plants.items()}
+    ref = x.copy()
+    for u in us:
+        ref = ref @ Phi.T + u @ Gam.T
+        s = {dt: step[dt](s[dt], jnp.asarray(u)) for dt in s}
+    np.testing.assert_allclose(np.asarray(s["float64"].rel), ref, rtol=0, atol=1e-9)
+    err = np.abs(np.asarray(s["float32"].rel, np.float64) - ref)
+    assert err[:, :3].max() < 3e-4 and err[:, 3:].max() < 1e-6

@@ -263,7 +263,7 @@ class DockingEnv(Env):
 
     def __init__(self, params: DockingParams | None = None):
         self.params = p = params if params is not None else DockingParams()
-        self.plant = CWPlant(n=p.n, dt=p.dt, mass=p.mass, dtype=p.dtype)
+        self.plant = CWPlant(n=p.n, dt=p.dt, mass=p.mass, dtype=p.dtype, increment=True)
         self.loop = ClosedLoop(self.plant, controller=Controller(f_c=p.f_c))
         self._dtype = jnp.dtype(p.dtype)
 

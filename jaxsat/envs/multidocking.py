@@ -99,7 +99,7 @@ class MultiDockingEnv(Env):
     def __init__(self, params: MultiDockingParams | None = None):
         self.params = p = params if params is not None else MultiDockingParams()
         self.single = DockingEnv(p)  # its start sampler and observation
-        self.plant = CWPlant(n=p.n, dt=p.dt, mass=p.mass, dtype=p.dtype)
+        self.plant = CWPlant(n=p.n, dt=p.dt, mass=p.mass, dtype=p.dtype, increment=True)
         self.loop = ClosedLoop(self.plant, controller=Controller(f_c=p.f_c))
         self._dtype = jnp.dtype(p.dtype)
 

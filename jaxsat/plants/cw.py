@@ -10,13 +10,13 @@ from jaxsat.constants import DEPUTY_MASS, DT, N_DEFAULT
 from jaxsat.dynamics.cw import cw_discretize
 from jaxsat.params import config, require_x64
 from jaxsat.plants.base import Envelope, Plant, PlantState, envelope_merge, envelope_of
-from jaxsat.validation import check_positive
+from jaxsat.validation import check_bool, check_positive
 
 #: samples per tick of the exact ZOH solution that ``envelope`` takes (dt / 10 apart)
 ENVELOPE_SAMPLES = 10
 
 
-@config(static=("dt", "dtype"), derived_static=("phi", "gamma", "sub"))
+@config(static=("dt", "dtype", "increment"), derived_static=("phi", "gamma", "sub"))
 class CWPlant(Plant):
     """Linear CW plant: rel_{k+1} = Phi(dt) rel_k + Gamma(dt) u_k (exact ZOH, SPEC section 3).
 
@@ -24,7 +24,9 @@ class CWPlant(Plant):
     x64 setting) and applied in ``dtype`` (float32 for training) as compile-time constants:
     n and mass are data for their other uses (the RTA's drift model, delta-v), but a new n, dt
     or mass is a new program through the matrices (static). Deterministic: ``step`` ignores
-    its key.
+    its key. ``increment=True`` applies the same step as rel_k + ((Phi - I) rel_k + Gamma u_k):
+    Phi's diagonal 1 + O((n dt)^2) rounds in float32, and that rounding accumulates over steps
+    (~1e-3 m in 200 steps at 150 m); the increment form keeps the identity exact (~10x less).
     """
 
     stochastic = False
@@ -33,6 +35,7 @@ class CWPlant(Plant):
     dt: float = DT
     mass: float = DEPUTY_MASS
     dtype: str = "float64"
+    increment: bool = False
 
     def __post_init__(self):
         check_positive("CWPlant", "n", self.n)
@@ -40,6 +43,7 @@ class CWPlant(Plant):
         check_positive("CWPlant", "mass", self.mass)
         if self.dtype not in ("float32", "float64"):
             raise ValueError(f"CWPlant.dtype must be 'float32' or 'float64', got {self.dtype!r}")
+        check_bool("CWPlant", "increment", self.increment)
         phi, gamma = cw_discretize(self.n, self.dt, self.mass)
         self._derive("phi", tuple(map(tuple, phi.tolist())))  # hashable: static aux data
         self._derive("gamma", tuple(map(tuple, gamma.tolist())))
@@ -65,7 +69,11 @@ class CWPlant(Plant):
     def step(self, state, thrust, key=None):
         Phi, Gamma = self.matrices
         thrust = jnp.asarray(thrust, self.dtype)
-        rel = state.rel @ Phi.T + thrust @ Gamma.T
+        if self.increment:
+            delta = jnp.asarray(np.asarray(self.phi) - np.eye(6), self.dtype)  # in float64
+            rel = state.rel + (state.rel @ delta.T + thrust @ Gamma.T)
+        else:
+            rel = state.rel @ Phi.T + thrust @ Gamma.T
         return PlantState(rel=rel, t=state.t + jnp.asarray(self.dt, self.dtype))
 
     def envelope(self, prev, thrust, state) -> Envelope:
