@@ -56,13 +56,9 @@ _ACT_SPACE = spaces.Box(-1.0, 1.0, (3,), np.float32)
 
 
 def observation_space(p: WaypointParams) -> spaces.Box:
-    """Bounds with a factor-2 margin: speed <= sqrt(3) f_c / m * max_time (full thrust for a
-    whole episode); |dr - dr_g| <= position bound + one step at that speed + the goal extent."""
-    v = 2.0 * np.sqrt(3.0) * p.f_c / p.mass * p.max_time
-    reach = max(p.start_scale) * p.sample_half_width
-    r = 2.0 * (p.position_bound + v * p.dt + reach) / p.obs_position_scale
-    hi = np.array([r, r, r, v, v, v], np.float32)
-    return spaces.Box(-hi, hi, (6,), np.float32)
+    """The waypoint observation's Box (``WaypointEnv.observation_bounds``), float32."""
+    low, high = WaypointEnv(p).observation_bounds()
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), (6,), np.float32)
 
 
 def _episode_info(state) -> dict[str, np.ndarray]:
@@ -257,9 +253,9 @@ class TaskGymEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        start = self.env.start_from_options(options) if options else None
+        args = self.env.start_from_options(options) if options else None
         key = jax.random.PRNGKey(int(self.np_random.integers(0, 2**31 - 1)))
-        self._state = self._reset(key) if start is None else self._reset_to(start, key)
+        self._state = self._reset(key) if args is None else self._reset_to(*args, key)
         host = jax.device_get(self._state)  # one transfer
         return np.asarray(host.obs, np.float32), self.env.episode_info(host)
 
@@ -269,7 +265,7 @@ class TaskGymEnv(gymnasium.Env):
         a = _check_action(action, self.action_space.shape)
         self._state = self._step(self._state, a)
         s = jax.device_get(self._state)  # one transfer
-        term, trunc = bool(s.info["terminated"] > 0), bool(s.info["truncated"] > 0)
+        term, trunc = self.env.end_flags(s)
         obs = np.asarray(s.obs, np.float32)
         return obs, float(s.reward), term, trunc, self.env.episode_info(s)
 

@@ -280,3 +280,20 @@ def test_cw_increment_form_keeps_float32_drift_small():
     np.testing.assert_allclose(np.asarray(s["float64"].rel), ref, rtol=0, atol=1e-9)
     err = np.abs(np.asarray(s["float32"].rel, np.float64) - ref)
     assert err[:, :3].max() < 3e-4 and err[:, 3:].max() < 1e-6
+
+
+def test_gym_waypoint_id_passes_env_checker():
+    """The waypoint task through the same adapter: spec, rgb_array render, reset options."""
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    from jaxsat.gym import register_envs
+
+    assert "jaxsat/Waypoint-v0" in register_envs()
+    env = gymnasium.make("jaxsat/Waypoint-v0", render_mode="rgb_array", max_time=5.0)
+    check_env(env.unwrapped)
+    obs, _ = env.reset(seed=0, options={"start": [5.0, 0.0, 0.0], "goal": [0.0, 0.0, 0.0]})
+    np.testing.assert_allclose(obs, [0.005, 0, 0, 0, 0, 0], rtol=1e-6)
+    _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
+    assert term and not trunc and info["success"]
+    assert env.render().shape == (160, 320, 3)

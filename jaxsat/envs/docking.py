@@ -407,16 +407,21 @@ class DockingEnv(Env):
         high = np.array([r] * 3 + [v] * 3 + [math.sqrt(3.0) * v, lim])
         return low, high
 
-    def start_from_options(self, options) -> np.ndarray:
-        """The start of reset(options={"deputy": [x, y, z, vx, vy, vz]}) (m, m/s), validated
-        (``DockingParams.check_deputy``) -> (6,) in the env's dtype, for ``reset_to``."""
+    def start_from_options(self, options) -> tuple[np.ndarray]:
+        """reset(options={"deputy": [x, y, z, vx, vy, vz]}) (m, m/s) -> reset_to's (deputy,)
+        (6,) in the env's dtype, validated (``DockingParams.check_deputy``)."""
         if not isinstance(options, dict) or set(options) != {"deputy"}:
             got = sorted(options) if isinstance(options, dict) else options
             raise ValueError(
                 f"reset options must be {{'deputy': [x, y, z, vx, vy, vz]}} (m, m/s), got {got!r}"
             )
         deputy = self.params.check_deputy(options["deputy"], "reset option")
-        return deputy.astype(self.params.dtype)
+        return (deputy.astype(self.params.dtype),)
+
+    def end_flags(self, state: State) -> tuple[bool, bool]:
+        """(terminated, truncated) of a host-side state (both at once in peer-compatible
+        mode when a failure ends the episode at a docking-radius crash)."""
+        return bool(state.info["terminated"] > 0), bool(state.info["truncated"] > 0)
 
     def episode_info(self, state: State) -> dict[str, Any]:
         """Host-side info of a state, laid out as the peer's (docking_v0.py:272-273): the last

@@ -7,9 +7,9 @@
 
 ``params`` are the fields of the task's parameter dataclass (validated there). Adding a task:
 its module in ``jaxsat/envs/`` plus one entry in ``TASKS``; a ``gym_id`` makes it a gymnasium
-environment too (``jaxsat.gym.register_envs``), which needs the adapter hooks of
-``jaxsat.envs.docking.DockingEnv`` (``observation_bounds``, ``start_from_options``,
-``reset_to``, ``episode_info``, ``render_positions``).
+environment too (``jaxsat.gym.register_envs``), which needs the adapter hooks
+``observation_bounds``, ``start_from_options`` (-> ``reset_to``'s arguments before the key),
+``end_flags``, ``episode_info`` and ``render_positions`` (``WaypointEnv``, ``DockingEnv``).
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ TASKS: dict[str, Task] = {
         "the paper's low-level point-to-point task (SPEC section 4), CW plant",
         WaypointParams,
         WaypointEnv,
+        "jaxsat/Waypoint-v0",
     ),
     "docking": Task(
         "3D CW docking, safe-autonomy-sims 4.2.3 Docking-v0 (docs/tasks.md)",

@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 from flax import struct
 
@@ -297,6 +298,53 @@ class WaypointEnv(Env):
     def _step_metrics(self, si) -> dict:
         """Extra per-step metrics (keys: ``metric_names``): none here."""
         return {}
+
+    # gymnasium adapter hooks (jaxsat.gym.TaskGymEnv) -----------------------------------------
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite (low, high) (6,) with a factor-2 margin: speed <= sqrt(3) f_c / m * max_time
+        (full thrust for a whole episode); |dr - dr_g| <= position bound + one step at that
+        speed + the goal extent, over obs_position_scale."""
+        p = self.params
+        v = 2.0 * np.sqrt(3.0) * p.f_c / p.mass * p.max_time
+        reach = max(p.start_scale) * p.sample_half_width
+        r = 2.0 * (p.position_bound + v * p.dt + reach) / p.obs_position_scale
+        hi = np.array([r, r, r, v, v, v])
+        return -hi, hi
+
+    def start_from_options(self, options) -> tuple[np.ndarray, np.ndarray]:
+        """reset(options={"start": (3,), "goal": (3,)}) (m) -> reset_to's (start, goal) in the
+        env's dtype, validated (``WaypointParams.check_task``)."""
+        if not isinstance(options, dict) or set(options) != {"start", "goal"}:
+            got = sorted(options) if isinstance(options, dict) else options
+            raise ValueError(
+                f"reset options must be {{'start': (3,), 'goal': (3,)}} in m, got {got!r}"
+            )
+        start, goal = self.params.check_task(
+            options["start"], options["goal"], owner="reset option"
+        )
+        return start.astype(self.params.dtype), goal.astype(self.params.dtype)
+
+    def end_flags(self, state: State) -> tuple[bool, bool]:
+        """(terminated, truncated) of a host-side state: the time limit truncates."""
+        trunc = bool(state.info["time_limit"] > 0)
+        return bool(state.done > 0) and not trunc, trunc
+
+    def episode_info(self, state: State) -> dict[str, Any]:
+        """Host-side info of a state: success, out of bounds, time, path length, delta-v."""
+        es = state.pipeline_state
+        return {
+            "success": bool(state.metrics["success"] > 0),
+            "out_of_bounds": bool(state.info["out_of_bounds"] > 0),
+            "time_s": float(es.t),
+            "distance_m": float(es.distance),
+            "delta_v": float(es.delta_v),
+        }
+
+    def render_positions(self, state: State) -> tuple[np.ndarray, float]:
+        """Deputy positions (A, 3) m to draw and the half-width of the view, m."""
+        rel = np.asarray(self.plant.true_state(state.pipeline_state.plant))
+        p = self.params
+        return rel[:, :3], 1.1 * max(p.start_scale) * p.sample_half_width
 
     # helpers ---------------------------------------------------------------------------------
     def _obs(self, meas: jax.Array, goal: jax.Array) -> jax.Array:
