@@ -51,7 +51,10 @@ __all__ = [
     "DockingState",
     "STATUS_NAMES",
     "peer_polar_to_cartesian",
+    "speed_limit",
     "docking_terms",
+    "end_split",
+    "status_code",
 ]
 
 #: info["status"] codes, the peer's status strings (docking_v0.py:168-170); "Collision"
@@ -223,7 +226,7 @@ def docking_terms(p: DockingParams, prev, rel, thrust, t, violation):
     return terms, flags, violation
 
 
-def end_flags(p: DockingParams, f):
+def end_split(p: DockingParams, f):
     """(terminated, truncated) from docking_terms' flags: the peer's split (docking_v0.py:
     330-366) in peer-compatible mode, else every failure terminates and only the time limit
     truncates."""
@@ -350,7 +353,7 @@ class DockingEnv(Env):
         ls, si = self.loop.step(LoopState(ds.plant, ds.key, ds.acc, ds.held), u[None])
         prev, rel, thrust = si.true_prev[0], si.true[0], si.applied[0]
         terms, f, violation = docking_terms(p, prev, rel, thrust, si.t, ds.violation)
-        term, trunc = end_flags(p, f)
+        term, trunc = end_split(p, f)
         status = status_code(f, ds.status)
         reward = sum(terms[k] for k in self.reward_terms)
         ds = DockingState(

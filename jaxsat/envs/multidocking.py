@@ -44,7 +44,6 @@ from jaxsat.envs.docking import (
     status_code,
 )
 from jaxsat.loop import ClosedLoop, Controller, LoopState
-from jaxsat.plants.base import pairwise_min
 from jaxsat.plants.cw import CWPlant
 from jaxsat.validation import check_int, check_positive, check_vector
 
@@ -242,7 +241,3 @@ class MultiDockingEnv(Env):
         s = jnp.where(f["timeout"], TIMEOUT, s)
         s = jnp.where(f["oob"], OUT_OF_BOUNDS, s)
         return jnp.where(f["crash"], CRASH, s).astype(jnp.int32)
-
-    def min_separation(self, state: State) -> jax.Array:
-        """Smallest deputy-deputy distance () m."""
-        return pairwise_min(self.plant.true_state(state.pipeline_state.plant)[:, :3])
