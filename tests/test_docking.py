@@ -297,3 +297,34 @@ def test_gym_waypoint_id_passes_env_checker():
     _, _, term, trunc, info = env.step(np.zeros(3, np.float32))
     assert term and not trunc and info["success"]
     assert env.render().shape == (160, 320, 3)
+
+
+def test_a_braking_feedback_law_docks_every_fresh_episode():
+    """The task is solvable as defined: flying at 0.6 v_lim toward the chief (capped at d / 2
+    per s, the CW drift cancelled) docks every one of 256 fresh default episodes in time."""
+    from jaxsat.dynamics.cw import cw_drift
+
+    env = DockingEnv()
+    p = env.params
+
+    def law(obs):
+        r, v = obs[:3], obs[3:6]
+        d = jnp.linalg.norm(r)
+        speed = jnp.minimum(0.6 * (0.2 + 2 * p.n * (d - 0.5)), 0.5 * d)
+        a = (-r / jnp.maximum(d, 1e-6) * speed - v) / p.dt - cw_drift(obs[:6], p.n)
+        return p.mass * a / p.f_c
+
+    def episode(key):
+        def body(c, _):
+            s, status, steps = c
+            s2 = env.step(s, law(s.obs))
+            live = status == 0
+            s = jax.tree.map(lambda a, b: jnp.where(live, b, a), s, s2)
+            return (s, jnp.where(live, s2.info["status"], status), steps + live), None
+
+        init = (env.reset(key), jnp.int32(0), jnp.int32(0))
+        return jax.lax.scan(body, init, None, length=p.max_steps)[0][1:]
+
+    status, steps = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(123), 256))
+    assert [STATUS_NAMES[int(c)] for c in set(np.asarray(status).tolist())] == ["Success"]
+    assert int(steps.max()) < p.max_steps
