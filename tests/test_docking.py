@@ -328,3 +328,22 @@ def test_a_braking_feedback_law_docks_every_fresh_episode():
     status, steps = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(123), 256))
     assert [STATUS_NAMES[int(c)] for c in set(np.asarray(status).tolist())] == ["Success"]
     assert int(steps.max()) < p.max_steps
+
+
+def test_training_wrappers_reset_to_fresh_episodes():
+    """wrap_for_training (PPO's wrappers) on the docking env: an ended episode restarts from a
+    fresh start of the task's distribution, and the time limit is brax's truncation."""
+    from jaxsat.envs import wrap_for_training
+
+    env = wrap_for_training(DockingEnv(DockingParams(max_time=3.0)), episode_length=50)
+    s = env.reset(jax.random.split(jax.random.PRNGKey(0), 4))
+    step = jax.jit(env.step)
+    first = np.asarray(s.obs)
+    for _ in range(3):
+        s = step(s, jnp.zeros((4, 3)))
+    assert s.done.tolist() == [1.0] * 4 and s.info["truncation"].tolist() == [1.0] * 4
+    fresh = np.asarray(s.obs)  # the new episodes' first observations
+    assert not np.allclose(fresh, first)
+    r = np.linalg.norm(fresh[:, :3], axis=1)
+    assert (r >= 100.0).all() and (r <= 150.0).all()
+    assert s.info["episode_count"].tolist() == [1] * 4

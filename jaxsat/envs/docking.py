@@ -304,6 +304,13 @@ class DockingEnv(Env):
             self.start_from_uniform(jax.random.uniform(k_start, (6,), self._dtype)), k_loop
         )
 
+    #: uniforms ``reset_from_uniform`` takes (``FreshAutoResetWrapper``'s fresh episodes)
+    uniforms_per_episode = 6
+
+    def reset_from_uniform(self, u: jax.Array, key: jax.Array) -> State:
+        """Episode from ``start_from_uniform(u)`` (u (6,) in [0, 1))."""
+        return self.reset_to(self.start_from_uniform(u), key)
+
     def reset_to(self, deputy: jax.Array, key: jax.Array) -> State:
         """Episode from a given start [x, y, z, vx, vy, vz] (6,) m, m/s (validated when
         concrete: ``DockingParams.check_deputy``)."""

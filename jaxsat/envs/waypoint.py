@@ -188,6 +188,13 @@ class WaypointEnv(Env):
         start, goal = self.sample_task(k_task)
         return self.reset_to(start, goal, k_plant)
 
+    #: uniforms ``reset_from_uniform`` takes (``FreshAutoResetWrapper``'s fresh episodes)
+    uniforms_per_episode = 6
+
+    def reset_from_uniform(self, u: jax.Array, key: jax.Array) -> State:
+        """Episode of ``task_from_uniform(u)`` (u (6,) in [0, 1))."""
+        return self.reset_to(*self.task_from_uniform(u), key)
+
     def reset_to(self, start: jax.Array, goal: jax.Array, key: jax.Array) -> State:
         """Episode from a given start position (velocity 0) and goal, both (3,) m.
 

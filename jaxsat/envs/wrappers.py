@@ -46,9 +46,10 @@ class TimeLimitEpisodeWrapper(EpisodeWrapper):
 class FreshAutoResetWrapper(Wrapper):
     """Auto-reset to a freshly sampled episode (new start and goal) whenever one ends.
 
-    Each env carries a uint32 seed and an episode counter; episode k's start and goal come from
-    ``hash_uniform(seed, k)`` through the env's ``task_from_uniform`` (same distribution as
-    ``reset``), and its plant key from ``fold_in`` when the plant is stochastic or the env
+    Each env carries a uint32 seed and an episode counter; episode k comes from
+    ``env.reset_from_uniform(hash_uniform(seed, k, env.uniforms_per_episode), key)`` (same
+    distribution as ``reset``; the waypoint env: start and goal, the docking env: the
+    deputy's start), its plant key from ``fold_in`` when the plant is stochastic or the env
     draws more at reset (``env.random_reset``: the safe env's obstacles).
     """
 
@@ -81,11 +82,11 @@ class FreshAutoResetWrapper(Wrapper):
 
     def _fresh_episode(self, seed, count) -> State:
         base = self.env.unwrapped
-        start, goal = base.task_from_uniform(hash_uniform(seed, count, 6))
+        u = hash_uniform(seed, count, base.uniforms_per_episode)
         key = jax.random.PRNGKey(0)
         if base.plant.stochastic or getattr(base, "random_reset", False):
             key = jax.random.fold_in(jax.random.PRNGKey(seed), count)
-        return base.reset_to(start, goal, key)
+        return base.reset_from_uniform(u, key)
 
 
 def wrap_for_training(
