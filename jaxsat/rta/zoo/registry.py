@@ -1,0 +1,120 @@
+"""The zoo's one registry: a name -> a filter built from keyword parameters.
+
+    filt = make("docking3d-explicit-optimization", v0=0.2)
+    u, info = filt(state (..., 6), u_des (..., 3), step_size=1.0)
+
+Names follow run-time-assurance 1.18.6's zoo classes (zoo/cwh/docking_3d.py, docking_2d.py):
+"docking3d-explicit-switching" (Docking3dExplicitSwitchingRTA), "docking3d-implicit-switching"
+(Docking3dImplicitSwitchingRTA), "docking3d-explicit-optimization"
+(Docking3dExplicitOptimizationRTA), "docking3d-implicit-optimization"
+(Docking3dImplicitOptimizationRTA), "docking2d-explicit-optimization"
+(Docking2dExplicitOptimizationRTA, states (..., 4), controls (..., 2)). Their defaults are the
+peer's: m 12 kg, n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
+v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis speed limits 10 m/s, control bounds
++-1 N, backup window 5 s (docking_3d.py:223-239, 326-343, 427-441, 528-545). Adding a filter
+is one entry here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from jaxsat.rta.zoo.backup import CWHSystem, StopLQR
+from jaxsat.rta.zoo.constraints import docking_constraints
+from jaxsat.rta.zoo.explicit import ExplicitASIF, ExplicitSimplex
+from jaxsat.rta.zoo.implicit import ImplicitASIF, ImplicitSimplex
+
+__all__ = ["make", "names"]
+
+_DOCKING = {
+    "m": 12.0,
+    "n": 0.001027,
+    "v0": 0.2,
+    "v1_coef": None,
+    "v0_distance": 0.0,
+    "x_vel_limit": 10.0,
+    "y_vel_limit": 10.0,
+    "z_vel_limit": 10.0,
+    "u_max": 1.0,
+}
+_ASIF = {"epsilon": 1e-2, "gamma": 1e12, "qp_iters": 50}
+_WINDOW = {"backup_window": 5.0}
+
+
+def _docking(dim: int, kind: type, p: dict):
+    system = CWHSystem(dim, p["m"], p["n"])
+    cons = docking_constraints(
+        dim,
+        n=p["n"],
+        v0=p["v0"],
+        v1_coef=p["v1_coef"],
+        v0_distance=p["v0_distance"],
+        x_vel_limit=p["x_vel_limit"],
+        y_vel_limit=p["y_vel_limit"],
+        z_vel_limit=p["z_vel_limit"],
+    )
+    kw = {"u_max": float(p["u_max"])}
+    if kind in (ExplicitASIF, ImplicitASIF):
+        kw.update(epsilon=float(p["epsilon"]), gamma=float(p["gamma"]), qp_iters=p["qp_iters"])
+    if kind in (ExplicitSimplex, ImplicitSimplex, ImplicitASIF):
+        kw["backup"] = StopLQR(system)
+    if kind in (ImplicitSimplex, ImplicitASIF):
+        kw["window"] = float(p["backup_window"])
+    return kind(system, cons, **kw)
+
+
+# name -> (builder(params), default params)
+_ZOO: dict[str, tuple[Callable, dict]] = {
+    "docking3d-explicit-switching": (lambda p: _docking(3, ExplicitSimplex, p), _DOCKING),
+    "docking3d-implicit-switching": (
+        lambda p: _docking(3, ImplicitSimplex, p),
+        {**_DOCKING, **_WINDOW},
+    ),
+    "docking3d-explicit-optimization": (
+        lambda p: _docking(3, ExplicitASIF, p),
+        {**_DOCKING, **_ASIF},
+    ),
+    "docking3d-implicit-optimization": (
+        lambda p: _docking(3, ImplicitASIF, p),
+        {**_DOCKING, **_ASIF, **_WINDOW},
+    ),
+    "docking2d-explicit-optimization": (
+        lambda p: _docking(2, ExplicitASIF, p),
+        {**_DOCKING, **_ASIF},
+    ),
+}
+
+
+def names() -> tuple[str, ...]:
+    """The registered filter names."""
+    return tuple(_ZOO)
+
+
+def _check_number(name: str, key: str, v) -> None:
+    if key == "qp_iters":
+        if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 200):
+            raise ValueError(f"make({name!r}): qp_iters must be an int in [1, 200], got {v!r}")
+        return
+    if v is None and key == "v1_coef":
+        return
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) < 1e30
+    lower_ok = v >= 0 if ok and key in ("v0", "v0_distance") else ok and v > 0
+    if not (ok and lower_ok):
+        bound = ">= 0" if key in ("v0", "v0_distance") else "> 0"
+        raise ValueError(f"make({name!r}): {key} must be a finite number {bound}, got {v!r}")
+
+
+def make(name: str, **params):
+    """The filter ``name`` with ``params`` over its defaults (see the module docstring)."""
+    if name not in _ZOO:
+        raise ValueError(f"unknown zoo filter {name!r}; known: {', '.join(_ZOO)}")
+    build, defaults = _ZOO[name]
+    unknown = sorted(set(params) - set(defaults))
+    if unknown:
+        raise ValueError(
+            f"make({name!r}): unknown parameter(s) {unknown}; allowed: {sorted(defaults)}"
+        )
+    p = {**defaults, **params}
+    for k, v in p.items():
+        _check_number(name, k, v)
+    return build(p)
