@@ -292,3 +292,21 @@ def test_make_rejects_bad_input(filters):
         filt(np.zeros(6), np.zeros(3), 0.0)
     with pytest.raises(ValueError, match="state must be"):
         filt(np.zeros(4), np.zeros(3), 1.0)
+
+
+def test_zoo_filter_in_the_closed_loop():
+    from jaxsat.loop import ClosedLoop
+    from jaxsat.plants.cw import CWPlant
+
+    plant = CWPlant()
+    filt = zoo.make("docking3d-explicit-optimization", m=plant.mass, n=plant.n)
+    loop = ClosedLoop(plant, rta=zoo.ZooRTA(filt, step_size=plant.dt))
+    rel = jnp.asarray([[30.0, 5.0, 0.0, -0.5, 0.1, 0.0], [-80.0, 0.0, 10.0, 0.2, 0.0, 0.0]])
+    ls = loop.init(rel, jax.random.PRNGKey(0))
+    action = jnp.asarray([[-1.0, 0.0, 0.0], [jnp.nan, 0.0, 0.0]])
+    _, info = jax.jit(loop.step)(ls, action)
+    ref, ref_info = filt(rel[:1], action[:1], plant.dt)
+    np.testing.assert_allclose(info.applied[:1], ref, atol=1e-12)
+    assert bool(ref_info.active[0]) and float(info.rta_active[0]) == 1.0
+    np.testing.assert_array_equal(info.applied[1], 0.0)  # non-finite nominal: zero thrust
+    assert info.rta_fault.tolist() == [0.0, 1.0]
