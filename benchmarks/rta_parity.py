@@ -112,11 +112,27 @@ def random_states(rng, n: int, dim: int, v0: float, v1: float):
     return states, rng.uniform(-1.0, 1.0, (n, dim))
 
 
+def inspection_states(rng, n: int):
+    """(states (n, 8), u_des (n, 3)): distance U(5, 1200) m (inside the chief's 10 m and
+    beyond r_max 1000 m too), speed U(0, 1.5) m/s, Sun angle U(0, 2 pi), delta-v U(0, 20) m/s."""
+    p = rng.normal(size=(n, 3))
+    v = rng.normal(size=(n, 3))
+    p *= (rng.uniform(5.0, 1200.0, n) / np.linalg.norm(p, axis=1))[:, None]
+    v *= (rng.uniform(0.0, 1.5, n) / np.linalg.norm(v, axis=1))[:, None]
+    extra = np.stack([rng.uniform(0.0, 2 * np.pi, n), rng.uniform(0.0, 20.0, n)], 1)
+    return np.concatenate([p, v, extra], 1), rng.uniform(-1.0, 1.0, (n, 3))
+
+
+def states_for(name: str, filt, rng, n: int):
+    if name == "inspection1v1":
+        return inspection_states(rng, n)
+    dim = filt.system.dim
+    return random_states(rng, n, dim, 0.2, (4.0 if dim == 3 else 2.0) * filt.system.n)
+
+
 def compare_random(name: str, n: int, seed: int, py: Path, x64: bool) -> dict:
     filt = zoo.make(name)
-    dim = filt.system.dim
-    v1 = (4.0 if dim == 3 else 2.0) * filt.system.n
-    states, u_des = random_states(np.random.default_rng(seed), n, dim, 0.2, v1)
+    states, u_des = states_for(name, filt, np.random.default_rng(seed), n)
     u, info = filt(states, u_des, 1.0)
     u = np.asarray(u)
     peer = run_peer(
@@ -138,7 +154,7 @@ def compare_random(name: str, n: int, seed: int, py: Path, x64: bool) -> dict:
         agree = 0
         for i in np.flatnonzero(ok & ~infeas):
             pa = {s for s in str(peer["active"][i]).split(",") if s}
-            pa = {"u_box" if s.startswith("u") and s[1:2].isdigit() else s for s in pa}
+            pa = {"u_box" if s[:1] == "u" and s[1:2].isdigit() else s for s in pa}
             ja = {names[j] for j in np.flatnonzero(np.asarray(info.binding[i]))}
             agree += pa == ja
         out.update(

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 import scipy
-from run_time_assurance.zoo.cwh import docking_2d, docking_3d
+from run_time_assurance.zoo.cwh import docking_2d, docking_3d, inspection_1v1
 from run_time_assurance.zoo.cwh.utils import generate_cwh_matrices
 from safe_autonomy_simulation.dynamics import LinearODEDynamics
 from safe_autonomy_simulation.sims.spacecraft.defaults import M_DEFAULT, N_DEFAULT
@@ -42,6 +42,7 @@ CLASSES = {
         {"jit_compile_dict": _IMPLICIT_ASIF_JIT},
     ),
     "docking2d-explicit-optimization": (docking_2d.Docking2dExplicitOptimizationRTA, {}),
+    "inspection1v1": (inspection_1v1.Inspection1v1RTA, {}),
 }
 
 
@@ -53,9 +54,9 @@ def build(name: str):
 def default_error(name: str) -> str:
     """The error of the class with its default settings on one state, or ''."""
     cls, _ = CLASSES[name]
-    d = 4 if name.startswith("docking2d") else 6
+    d, k = (4, 2) if name.startswith("docking2d") else (8, 3) if name == "inspection1v1" else (6, 3)
     try:
-        cls().filter_control(np.full(d, 1.0), 1.0, np.zeros(d // 2))
+        cls().filter_control(np.full(d, 1.0), 1.0, np.zeros(k))
     except Exception as e:  # noqa: BLE001 (reported, not hidden)
         return f"{type(e).__name__}: {str(e).splitlines()[0][:160]}"
     return ""

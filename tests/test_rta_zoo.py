@@ -310,3 +310,82 @@ def test_zoo_filter_in_the_closed_loop():
     assert bool(ref_info.active[0]) and float(info.rta_active[0]) == 1.0
     np.testing.assert_array_equal(info.applied[1], 0.0)  # non-finite nominal: zero thrust
     assert info.rta_fault.tolist() == [0.0, 1.0]
+
+
+# --- inspection1v1: the eight constraints by hand (numpy, PSM by scipy expm) ---------------
+def _insp_h_by_hand(s):
+    """The peer's eight inspection constraint values with their biases, for one state (8,)."""
+    p, v, ang = s[:3], s[3:6], s[6]
+    v1, r_max, R, fov = 2 * N, 1000.0, 10.0, np.pi / 3
+    a_max = 1.0 / M - 3 * N**2 * r_max - 2 * N * min(1.0, 0.2 + v1 * r_max)
+    r = np.linalg.norm(p)
+    rel = 0.2 + v1 * np.sqrt(r**2 + 1e-5) - np.sqrt(v @ v + 1e-5) - 1e-3
+    # Sun cone: distance from p to the cone about c (half-angle fov/2), and the cone point's
+    # velocity as the cone turns at -n about z
+    c = -np.array([np.cos(ang), np.sin(ang), 0.0])
+    th = fov / 2
+    ang_pc = np.arccos(np.clip(c @ p / r, -1, 1))
+    d = r * np.sin(ang_pc - th)
+    axis = c @ p
+    perp = p - axis * c
+    e = perp / np.linalg.norm(perp)  # unit vector from the axis towards p
+    gen = np.cos(th) * c + np.sin(th) * e  # the cone's generator in the plane of p
+    proj = (p @ gen) * gen  # nearest point on the cone
+    dv = v - np.cross([0.0, 0.0, -N], proj)
+    sign = 1.0 if d >= 0 else -1.0
+    sun = sign * np.sqrt(2 * a_max * abs(d)) + (p - proj) @ dv / d - 1e-3
+    keep_in = np.sign(r_max - r) * np.sqrt(2 * a_max * abs(r_max - r)) - p @ v / r - 1e-3
+    drift, x = [], s[:6]
+    for _ in range(100):  # free drift at t = 1..100 s: expm(A t) = expm(A)^t
+        x = _PHI1 @ x
+        drift.append(np.linalg.norm(x[:3]))
+    psm = min(drift) - R
+    axes = [1.0 - v[i] ** 2 - 1e-3 for i in range(3)]
+    coll = np.sign(r - R) * np.sqrt(2 * a_max * abs(r - R)) + p @ v / r
+    return np.array([rel, sun, keep_in, psm, *axes, coll])
+
+
+_PHI1 = scipy.linalg.expm(_cw(3)[0])
+
+
+def _insp_states(seed, n):
+    rng = np.random.default_rng(seed)
+    p, v = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    p *= (rng.uniform(5.0, 1200.0, n) / np.linalg.norm(p, axis=1))[:, None]
+    v *= (rng.uniform(0.0, 1.5, n) / np.linalg.norm(v, axis=1))[:, None]
+    extra = np.stack([rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 20, n)], 1)
+    return np.concatenate([p, v, extra], 1), rng.uniform(-1, 1, (n, 3))
+
+
+def test_inspection_constraints_and_filter_by_hand(filters):
+    filt = filters["inspection1v1"]
+    assert filt.names[:-1] == (
+        "rel_vel", "sun", "r_max", "PSM", "x_vel", "y_vel", "z_vel", "chief_collision"
+    )  # fmt: skip
+    x, u_des = _insp_states(6, 24)
+    u, info = filt(x, u_des, 1.0)
+    B = np.concatenate([_cw(3)[1], np.zeros((2, 3))])
+    solved = 0
+    for i in range(len(x)):
+        h = _insp_h_by_hand(x[i])
+        np.testing.assert_allclose(np.asarray(info.values[i]), h, rtol=1e-9, atol=1e-9)
+        # the explicit-ASIF rows with central-difference gradients of the hand values
+        g = np.stack(
+            [
+                (_insp_h_by_hand(x[i] + e) - _insp_h_by_hand(x[i] - e)) / 2e-6
+                for e in 1e-6 * np.eye(8)
+            ],
+            1,
+        )
+        f = np.concatenate([_cw(3)[0] @ x[i, :6], [-N, 0.0]])
+        alpha = np.array([(0.05, 0.005), (0.001, 0.0001), (0.01, 0.001), (0.01, 0.001),
+                          (0.1, 0.01), (0.1, 0.01), (0.1, 0.01), (0.01, 0.001)])  # fmt: skip
+        a = alpha[:, 0] * h + alpha[:, 1] * h**3
+        a = np.where(h < 0, 10 * a - 0.01, a)
+        ref = _hard_qp(g @ B, -(g @ f) - a, u_des[i])
+        if ref is None:
+            assert float(info.violation[i]) > 1e-6
+            continue
+        solved += 1
+        np.testing.assert_allclose(u[i], np.clip(ref, -1, 1), atol=2e-5)
+    assert solved >= len(x) // 2

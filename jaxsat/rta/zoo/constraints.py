@@ -54,15 +54,15 @@ def polynomial(coefs: tuple[float, ...], x):
     return out
 
 
-def relative_speed(state, *, v0, v1, v0_distance, delta):
+def relative_speed(state, *, v0, v1, v0_distance, delta, dim):
     """Docking speed limit v0 + v1 (|r| - d0) - |v| (norms with delta) -> (...) m/s.
 
-    state (..., 2k): position (..., :k) m, velocity (..., k:) m/s; v0 m/s, v1 1/s, d0 m."""
-    k = state.shape[-1] // 2
+    state (..., >= 2 dim): position (..., :dim) m, velocity (..., dim:2 dim) m/s; v0 m/s,
+    v1 1/s, d0 m."""
     return (
         v0
-        + v1 * (norm_with_delta(state[..., :k], delta) - v0_distance)
-        - norm_with_delta(state[..., k:], delta)
+        + v1 * (norm_with_delta(state[..., :dim], delta) - v0_distance)
+        - norm_with_delta(state[..., dim : 2 * dim], delta)
     )
 
 
@@ -137,6 +137,7 @@ def docking_constraints(
             ("v1", float(v1_coef) * float(n)),
             ("v0_distance", float(v0_distance)),
             ("delta", 1e-5),
+            ("dim", dim),
         ),
         alpha=(0.0, 0.05, 0.0, 0.005) if dim == 3 else (0.0, 0.01, 0.0, 0.1),
         bias=-1e-4,

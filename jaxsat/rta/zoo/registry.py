@@ -8,7 +8,9 @@ Names follow run-time-assurance 1.18.6's zoo classes (zoo/cwh/docking_3d.py, doc
 (Docking3dImplicitSwitchingRTA), "docking3d-explicit-optimization"
 (Docking3dExplicitOptimizationRTA), "docking3d-implicit-optimization"
 (Docking3dImplicitOptimizationRTA), "docking2d-explicit-optimization"
-(Docking2dExplicitOptimizationRTA, states (..., 4), controls (..., 2)). Their defaults are the
+(Docking2dExplicitOptimizationRTA, states (..., 4), controls (..., 2)), "inspection1v1"
+(Inspection1v1RTA: explicit ASIF over jaxsat.rta.zoo.inspection's eight constraints, states
+(..., 8) with the Sun angle and used delta-v). The docking defaults are the
 peer's: m 12 kg, n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
 v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis speed limits 10 m/s, control bounds
 +-1 N, backup window 5 s (docking_3d.py:223-239, 326-343, 427-441, 528-545). Adding a filter
@@ -17,12 +19,14 @@ is one entry here.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from jaxsat.rta.zoo.backup import CWHSystem, StopLQR
 from jaxsat.rta.zoo.constraints import docking_constraints
 from jaxsat.rta.zoo.explicit import ExplicitASIF, ExplicitSimplex
 from jaxsat.rta.zoo.implicit import ImplicitASIF, ImplicitSimplex
+from jaxsat.rta.zoo.inspection import InspectionSystem, inspection_constraints
 
 __all__ = ["make", "names"]
 
@@ -63,6 +67,36 @@ def _docking(dim: int, kind: type, p: dict):
     return kind(system, cons, **kw)
 
 
+_INSPECTION = {
+    "m": 12.0,
+    "n": 0.001027,
+    "chief_radius": 5.0,
+    "deputy_radius": 5.0,
+    "v0": 0.2,
+    "v1_coef": 2.0,
+    "r_max": 1000.0,
+    "fov": 60.0 * math.pi / 180.0,
+    "vel_limit": 1.0,
+    "u_max": 1.0,
+}
+
+
+def _inspection(p: dict):
+    system = InspectionSystem(CWHSystem(3, p["m"], p["n"]))
+    keys = ("m", "n", "chief_radius", "deputy_radius", "v0", "v1_coef", "r_max", "fov")
+    cons = inspection_constraints(
+        **{k: p[k] for k in keys}, vel_limit=p["vel_limit"], u_max=p["u_max"]
+    )
+    return ExplicitASIF(
+        system,
+        cons,
+        u_max=float(p["u_max"]),
+        epsilon=float(p["epsilon"]),
+        gamma=float(p["gamma"]),
+        qp_iters=p["qp_iters"],
+    )
+
+
 # name -> (builder(params), default params)
 _ZOO: dict[str, tuple[Callable, dict]] = {
     "docking3d-explicit-switching": (lambda p: _docking(3, ExplicitSimplex, p), _DOCKING),
@@ -82,6 +116,7 @@ _ZOO: dict[str, tuple[Callable, dict]] = {
         lambda p: _docking(2, ExplicitASIF, p),
         {**_DOCKING, **_ASIF},
     ),
+    "inspection1v1": (_inspection, {**_INSPECTION, **_ASIF}),
 }
 
 
