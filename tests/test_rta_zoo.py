@@ -389,3 +389,27 @@ def test_inspection_constraints_and_filter_by_hand(filters):
         solved += 1
         np.testing.assert_allclose(u[i], np.clip(ref, -1, 1), atol=2e-5)
     assert solved >= len(x) // 2
+
+
+def test_lincs_is_the_papers_filter_per_batch_element():
+    from jaxsat.constants import N_DEFAULT
+    from jaxsat.dynamics.cw import cw_drift
+    from jaxsat.rta import RTAFilter, RTAParams
+
+    filt = zoo.make("lincs", preset="pure")
+    rng = np.random.default_rng(7)
+    rel = np.concatenate([rng.uniform(-120, 120, (3, 2, 3)), rng.uniform(-3, 3, (3, 2, 3))], -1)
+    u_des = rng.uniform(-1, 1, (3, 2, 3))
+    u, info = filt(rel, u_des, 1.0)
+    assert u.shape == (3, 2, 3) and info.binding.shape == (3, 2, 5)
+    ref_filter = jax.jit(RTAFilter(RTAParams.pure()))
+    for b in range(3):  # the measured acceleration is the one u_des would give (module doc)
+        acc = cw_drift(rel[b], N_DEFAULT) + np.clip(u_des[b], -1, 1)
+        ref, ref_info = ref_filter(rel[b], acc, u_des[b], N_DEFAULT)
+        np.testing.assert_allclose(u[b], ref, atol=1e-12)
+        s = np.asarray(ref_info.slack)
+        np.testing.assert_array_equal(info.binding[b, :, 1], s[:, 3] < 0)  # speed row
+        np.testing.assert_array_equal(info.binding[b, :, 0], np.any(s[:, :3] < 0, axis=1))
+    assert np.asarray(info.binding[..., 1]).any()  # the speed row binds somewhere
+    with pytest.raises(ValueError, match="preset must be one of"):
+        zoo.make("lincs", preset="fast")

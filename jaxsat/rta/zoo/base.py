@@ -19,7 +19,7 @@ from flax import struct
 
 from jaxsat.params import require_x64
 
-__all__ = ["ZooFilterBase", "ZooInfo", "binding_fractions"]
+__all__ = ["ZooFilterBase", "ZooInfo", "binding_fractions", "check_step_size"]
 
 
 @struct.dataclass
@@ -49,7 +49,7 @@ def binding_fractions(info: ZooInfo, names: tuple[str, ...]) -> dict[str, jax.Ar
     return {f"rta_binding_{k}": jnp.mean(b[:, i]) for i, k in enumerate(names)}
 
 
-def _step_size(v) -> float:
+def check_step_size(v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
         raise ValueError(f"step_size must be a Python number of seconds > 0, got {v!r}")
     return float(v)
@@ -66,7 +66,7 @@ class ZooFilterBase:
 
     def __call__(self, state, u_des, step_size):
         require_x64(type(self).__name__)
-        dt = _step_size(step_size)
+        dt = check_step_size(step_size)
         d, k = self.system.state_dim, self.system.dim
         state = jnp.asarray(state, jnp.float64)
         u_des = jnp.asarray(u_des, jnp.float64)

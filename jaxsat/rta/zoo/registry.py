@@ -10,7 +10,9 @@ Names follow run-time-assurance 1.18.6's zoo classes (zoo/cwh/docking_3d.py, doc
 (Docking3dImplicitOptimizationRTA), "docking2d-explicit-optimization"
 (Docking2dExplicitOptimizationRTA, states (..., 4), controls (..., 2)), "inspection1v1"
 (Inspection1v1RTA: explicit ASIF over jaxsat.rta.zoo.inspection's eight constraints, states
-(..., 8) with the Sun angle and used delta-v). The docking defaults are the
+(..., 8) with the Sun angle and used delta-v), "lincs" (the paper's filter, jaxsat.rta.RTAFilter
+with preset "pure", "default" or "robust", agents jointly: states (..., A, 6)). The docking
+defaults are the
 peer's: m 12 kg, n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
 v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis speed limits 10 m/s, control bounds
 +-1 N, backup window 5 s (docking_3d.py:223-239, 326-343, 427-441, 528-545). Adding a filter
@@ -22,11 +24,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from jaxsat.constants import N_DEFAULT
+from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
 from jaxsat.rta.zoo.backup import CWHSystem, StopLQR
 from jaxsat.rta.zoo.constraints import docking_constraints
 from jaxsat.rta.zoo.explicit import ExplicitASIF, ExplicitSimplex
 from jaxsat.rta.zoo.implicit import ImplicitASIF, ImplicitSimplex
 from jaxsat.rta.zoo.inspection import InspectionSystem, inspection_constraints
+from jaxsat.rta.zoo.lincs import LincsFilter
 
 __all__ = ["make", "names"]
 
@@ -117,6 +122,10 @@ _ZOO: dict[str, tuple[Callable, dict]] = {
         {**_DOCKING, **_ASIF},
     ),
     "inspection1v1": (_inspection, {**_INSPECTION, **_ASIF}),
+    "lincs": (
+        lambda p: LincsFilter(RTAParams.preset(p["preset"]), float(p["n"])),
+        {"preset": "default", "n": N_DEFAULT},
+    ),
 }
 
 
@@ -126,6 +135,10 @@ def names() -> tuple[str, ...]:
 
 
 def _check_number(name: str, key: str, v) -> None:
+    if key == "preset":
+        if v not in RTA_PRESETS:
+            raise ValueError(f"make({name!r}): preset must be one of {RTA_PRESETS}, got {v!r}")
+        return
     if key == "qp_iters":
         if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 200):
             raise ValueError(f"make({name!r}): qp_iters must be an int in [1, 200], got {v!r}")
