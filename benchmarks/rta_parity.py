@@ -145,7 +145,7 @@ def compare_random(name: str, n: int, seed: int, py: Path, x64: bool) -> dict:
         "peer_default_error": str(peer["default_error"]),
     }
     inter_diff = np.asarray(info.active) != peer["intervening"]
-    if "optimization" in name:
+    if hasattr(filt, "gamma"):  # an ASIF kind
         failed = peer["failed"]
         infeas = np.asarray(info.violation) > FEAS_TOL
         ok = ~failed

@@ -7,9 +7,10 @@ per call, each kind, in one run.
 jaxsat: jit(vmap) of the filter on --batch random docking states (benchmarks/rta_parity.py's
 distribution), compiled first, then --repeats timed calls; the rate is batch / median process
 CPU seconds of one call (all threads of the process count). The peer: its ``filter_control`` on
---peer-states of the same states in a subprocess from .benchvenvs/rta-parity (float64, as the
-parity run; the implicit ASIF with its jit of the trajectory off, as it fails otherwise), rate
-= states / CPU seconds of the loop. CPU model and load are printed with the table.
+--peer-states of the same states (inspection1v1: its own distribution) in a subprocess from
+.benchvenvs/rta-parity (float64, as the parity run; the implicit ASIF with its jit of the
+trajectory off, as it fails otherwise), rate = states / CPU seconds of the loop. CPU model
+and load are printed with the table.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rta_parity import _cpu, ensure_peer, random_states, run_peer  # noqa: E402
+from rta_parity import _cpu, ensure_peer, run_peer, states_for  # noqa: E402
 
 from jaxsat.rta import zoo  # noqa: E402
 
@@ -38,8 +39,7 @@ PEER_STATES = {"docking3d-implicit-switching": 500, "docking3d-implicit-optimiza
 
 def jaxsat_rate(name: str, batch: int, repeats: int, seed: int) -> float:
     filt = zoo.make(name)
-    dim = filt.system.dim
-    x, u = random_states(np.random.default_rng(seed), batch, dim, 0.2, 4.0 * filt.system.n)
+    x, u = states_for(name, filt, np.random.default_rng(seed), batch)
     x, u = jax.device_put(x), jax.device_put(u)
     jax.block_until_ready(filt(x, u, 1.0))
     ts = []
@@ -51,9 +51,7 @@ def jaxsat_rate(name: str, batch: int, repeats: int, seed: int) -> float:
 
 
 def peer_rate(py, name: str, n: int, seed: int) -> float:
-    filt = zoo.make(name)
-    dim = filt.system.dim
-    x, u = random_states(np.random.default_rng(seed), n, dim, 0.2, 4.0 * filt.system.n)
+    x, u = states_for(name, zoo.make(name), np.random.default_rng(seed), n)
     out = run_peer(py, "random", {"name": name, "states": x, "u_des": u, "step_size": 1.0}, True)
     return n / float(out["cpu_s"])
 
@@ -63,7 +61,7 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--peer-states", type=int, default=2000)
-    ap.add_argument("--filters", nargs="*", default=list(zoo.names()))
+    ap.add_argument("--filters", nargs="*", default=[k for k in zoo.names() if k != "lincs"])
     ap.add_argument("--out", default="results/rta_zoo_throughput.json")
     a = ap.parse_args(argv)
     py = ensure_peer()
