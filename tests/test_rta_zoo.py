@@ -6,6 +6,8 @@ The peer (run-time-assurance) is never imported: benchmarks/rta_parity.py compar
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -258,6 +260,8 @@ def test_batching_and_gradients(filters):
     shaped, info2 = filt(x.reshape(3, 4, 6), u_des.reshape(3, 4, 3), 1.0)
     np.testing.assert_array_equal(np.asarray(shaped).reshape(12, 3), flat)
     assert info2.binding.shape == (3, 4, 5) and info2.active.shape == (3, 4)
+    chunked, _ = dataclasses.replace(filt, chunk=5)(x, u_des, 1.0)  # 12 = 2 chunks + 2
+    np.testing.assert_allclose(chunked, flat, atol=1e-12)
     # jit and vmap compose; gradient of the filtered action wrt the desired one vs finite
     # differences at a state where a constraint binds and the QP is feasible
     i = int(np.flatnonzero(np.asarray(info.binding[:, 0]) & (np.asarray(info.violation) < 1e-9))[0])

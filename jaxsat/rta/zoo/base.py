@@ -57,6 +57,12 @@ def check_step_size(v) -> float:
 
 @functools.partial(jax.jit, static_argnums=(0, 3))
 def _apply(filt, state, u_des, dt):
+    """vmap of the one-state rule; in chunks of ``filt.chunk`` states (a scan over vmapped
+    chunks) where the filter sets one: the QP's early-exit loop then runs, per chunk, only as
+    long as that chunk's slowest state needs, not the whole batch's."""
+    chunk = getattr(filt, "chunk", 0)
+    if chunk and state.shape[0] > chunk:
+        return jax.lax.map(lambda a: filt._one(a[0], a[1], dt), (state, u_des), batch_size=chunk)
     return jax.vmap(filt._one, in_axes=(0, 0, None))(state, u_des, dt)
 
 

@@ -58,7 +58,8 @@ def solve_rows(G, h, u_des, u_max, gamma, iters):
 @dataclasses.dataclass(frozen=True)
 class ExplicitASIF(ZooFilterBase):
     """Explicit ASIF over ``constraints`` on ``system``; |u_i| <= u_max N; epsilon N the
-    intervening threshold; gamma the slack penalty; qp_iters the Newton cap."""
+    intervening threshold; gamma the slack penalty; qp_iters the Newton cap; chunk the states
+    per vmapped chunk of a batch (jaxsat.rta.zoo.base; 0: one vmap)."""
 
     system: CWHSystem
     constraints: tuple[Constraint, ...]
@@ -66,6 +67,7 @@ class ExplicitASIF(ZooFilterBase):
     epsilon: float = 1e-2
     gamma: float = 1e12
     qp_iters: int = 50
+    chunk: int = 64
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -79,7 +79,8 @@ class ImplicitSimplex(ZooFilterBase):
 
 @dataclasses.dataclass(frozen=True)
 class ImplicitASIF(ZooFilterBase):
-    """Implicit ASIF over ``constraints`` along ``window`` s of ``backup`` trajectory."""
+    """Implicit ASIF over ``constraints`` along ``window`` s of ``backup`` trajectory (the other
+    fields as ExplicitASIF's)."""
 
     system: CWHSystem
     constraints: tuple[Constraint, ...]
@@ -89,6 +90,7 @@ class ImplicitASIF(ZooFilterBase):
     epsilon: float = 1e-2
     gamma: float = 1e12
     qp_iters: int = 50
+    chunk: int = 16
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -28,9 +28,12 @@ are jnp.where with both sides guarded, so values and gradients are the taken bra
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxsat.rta.zoo.backup import CWHSystem
 from jaxsat.rta.zoo.constraints import Constraint, axis_speed, relative_speed
@@ -123,22 +126,32 @@ def sun_cone(state, *, fov, a_max, sun_vel):
     return f(state)
 
 
-def _psm_one(state, radius, n, dt, steps):
-    t = jnp.linspace(dt, steps * dt, steps)
-    s, c = jnp.sin(n * t), jnp.cos(n * t)
-    x0, y0, z0, xd, yd, zd = (state[i] for i in range(6))
-    x = (4 - 3 * c) * x0 + s * xd / n + 2 / n * (1 - c) * yd
-    y = 6 * (s - n * t) * x0 + y0 - 2 / n * (1 - c) * xd + (4 * s - 3 * n * t) * yd / n
-    z = z0 * c + zd / n * s
-    return jnp.min(jnp.sqrt(x**2 + y**2 + z**2) - radius)
+@functools.lru_cache(maxsize=16)
+def _drift_rows(n: float, dt: float, steps: int) -> np.ndarray:
+    """The closed-form CW free drift's position at t = dt..steps dt as matrices of the initial
+    state -> (steps, 3, 6) float64 (inspection_1v1.py:961-974, the same expressions)."""
+    t = np.linspace(dt, steps * dt, steps)
+    s, c = np.sin(n * t), np.cos(n * t)
+    M = np.zeros((steps, 3, 6))
+    M[:, 0, 0], M[:, 0, 3], M[:, 0, 4] = 4 - 3 * c, s / n, 2 / n * (1 - c)
+    M[:, 1, 0], M[:, 1, 1] = 6 * (s - n * t), 1.0
+    M[:, 1, 3], M[:, 1, 4] = -2 / n * (1 - c), (4 * s - 3 * n * t) / n
+    M[:, 2, 2], M[:, 2, 5] = c, s / n
+    return M
 
 
 def passively_safe(state, *, radius, n, dt, steps):
     """min over t = dt..steps dt of the CW free drift's distance to the chief - radius -> (...) m.
 
-    The closed-form CW solution (inspection_1v1.py:961-975)."""
-    f = jnp.vectorize(lambda s: _psm_one(s, radius, n, dt, steps), signature="(d)->()")
-    return f(state)
+    The closed-form CW solution (inspection_1v1.py:952-975)."""
+    M = jnp.asarray(_drift_rows(float(n), float(dt), int(steps)))
+    x = state[..., :6]
+    pos = jnp.einsum("kij,...j->...ki", M, jax.lax.stop_gradient(x))
+    k = jnp.argmin(jnp.sum(pos * pos, axis=-1), axis=-1)  # the closest approach
+    # the minimum is the distance at k; written as a function of x there, its gradient is
+    # the min's (the one-hot at the argmin) without differentiating all the drift points
+    p_k = jnp.einsum("...ij,...j->...i", M[k], x)
+    return jnp.linalg.norm(p_k, axis=-1) - radius
 
 
 def inspection_constraints(
