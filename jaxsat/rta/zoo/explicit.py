@@ -59,7 +59,8 @@ def solve_rows(G, h, u_des, u_max, gamma, iters):
 class ExplicitASIF(ZooFilterBase):
     """Explicit ASIF over ``constraints`` on ``system``; |u_i| <= u_max N; epsilon N the
     intervening threshold; gamma the slack penalty; qp_iters the Newton cap; chunk the states
-    per vmapped chunk of a batch (jaxsat.rta.zoo.base; 0: one vmap)."""
+    per vmapped chunk of a batch (jaxsat.rta.zoo.base; 0: one vmap). ``system``: a CWHSystem
+    or any model with its f(state), g(), dim and state_dim (the inspection one)."""
 
     system: CWHSystem
     constraints: tuple[Constraint, ...]
