@@ -61,6 +61,8 @@ INSTALL = [
     ],
     ["--no-deps", "run-time-assurance==1.18.6", "safe-autonomy-simulation==2.2.1"],
 ]
+# the zoo names that are the peer's classes ("lincs" is jaxsat's own)
+PEER_FILTERS = [name for name in zoo.names() if name != "lincs"]
 SOLVE_TOL = 1e-6  # N: parity of ASIF actions where the peer solves
 FEAS_TOL = 1e-6  # jaxsat's hard-row violation above which it reports an infeasible QP
 
@@ -240,7 +242,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=10_000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--filters", nargs="*", default=list(zoo.names()))
+    ap.add_argument("--filters", nargs="*", default=PEER_FILTERS)
     ap.add_argument("--no-closed-loop", action="store_true")
     ap.add_argument("--peer-float32", action="store_true", help="the peer's default precision")
     ap.add_argument("--out", default="results/rta_parity.json")

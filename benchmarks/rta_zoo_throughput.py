@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rta_parity import _cpu, ensure_peer, run_peer, states_for  # noqa: E402
+from rta_parity import PEER_FILTERS, _cpu, ensure_peer, run_peer, states_for  # noqa: E402
 
 from jaxsat.rta import zoo  # noqa: E402
 
@@ -61,7 +61,7 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=10_000)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--peer-states", type=int, default=2000)
-    ap.add_argument("--filters", nargs="*", default=[k for k in zoo.names() if k != "lincs"])
+    ap.add_argument("--filters", nargs="*", default=PEER_FILTERS)
     ap.add_argument("--out", default="results/rta_zoo_throughput.json")
     a = ap.parse_args(argv)
     py = ensure_peer()
