@@ -417,3 +417,23 @@ def test_lincs_is_the_papers_filter_per_batch_element():
     assert np.asarray(info.binding[..., 1]).any()  # the speed row binds somewhere
     with pytest.raises(ValueError, match="preset must be one of"):
         zoo.make("lincs", preset="fast")
+
+
+def test_implicit_asif_is_differentiable_in_the_state(filters):
+    filt = filters["docking3d-implicit-optimization"]
+    x, u_des = _states(3, 160, 3, 4 * N)  # the quadprog test's states: its compiled batch
+    _, info = filt(x, u_des, 1.0)
+    ok = np.asarray(info.binding[:, 0]) & (np.asarray(info.violation) < 1e-9)
+    i = int(np.flatnonzero(ok)[0])  # the speed row binds, the hard QP is feasible
+    f = jax.jit(lambda s: filt(s, u_des[i], 1.0)[0])
+    jac = np.asarray(jax.jacfwd(f)(jnp.asarray(x[i])))
+    scale = np.maximum(np.abs(x[i]), 1.0) * 1e-6
+    fd = np.stack(
+        [
+            (np.asarray(f(x[i] + e)) - np.asarray(f(x[i] - e))) / (2 * e.max())
+            for e in np.diag(scale)
+        ],
+        1,
+    )
+    np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-6)
+    assert np.abs(jac).max() > 1e-3  # the action does depend on the state there
