@@ -437,3 +437,19 @@ def test_implicit_asif_is_differentiable_in_the_state(filters):
     )
     np.testing.assert_allclose(jac, fd, rtol=1e-4, atol=1e-6)
     assert np.abs(jac).max() > 1e-3  # the action does depend on the state there
+
+
+def test_cascade_is_the_members_in_order(filters):
+    asif = filters["docking3d-explicit-optimization"]
+    simplex = filters["docking3d-explicit-switching"]
+    cas = zoo.Cascade((asif, simplex))
+    x, u_des = _states(3, N_STATES, 3, 4 * N)  # the ASIF test's states: compiled already
+    u1, i1 = asif(x, u_des, 1.0)
+    u2, i2 = simplex(x, u1, 1.0)
+    u, info = cas(x, u_des, 1.0)
+    np.testing.assert_allclose(u, u2, atol=1e-12)
+    np.testing.assert_array_equal(info.active, np.asarray(i1.active) | np.asarray(i2.active))
+    assert cas.names == tuple(f"0.{k}" for k in asif.names) + tuple(f"1.{k}" for k in simplex.names)
+    np.testing.assert_array_equal(info.binding, np.concatenate([i1.binding, i2.binding], 1))
+    with pytest.raises(ValueError, match="share one state"):
+        zoo.Cascade((asif, filters["docking2d-explicit-optimization"]))
