@@ -10,8 +10,9 @@ plus the actuator box u_low <= u <= u_high (asif.py:138-170); the peer minimises
 1/2 |u|^2 - u_des . u (quadprog, obj_weight I, asif.py:245-249), i.e. |u - u_des|^2. Here the
 same rows go to jaxsat's exact relaxed QP (jaxsat.rta.qp.solve_relaxed_qp) with a large slack
 penalty gamma: where the hard QP is feasible its minimiser differs from the hard one by
-O(|u - u_des| / (gamma |g B|^2)) (1e-9 N at the default gamma = 1e12); where it is not (the peer
-then warns and passes u_des, asif.py:259-264), the relaxed QP returns the least-squares
+O(|u - u_des| / (gamma |g B|^2)) (default gamma 1e12; docs/rta.md gives the measured gap);
+where it is not (the peer then warns and passes u_des, asif.py:259-264), the relaxed QP returns
+the least-squares
 compromise and ``info.violation`` > 0 says so. The result is clipped to the bounds
 (rta/base.py:80, 136-138); intervening is |u_qp - u_des| > epsilon (asif.py:60-75, 134).
 
