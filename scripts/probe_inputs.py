@@ -775,6 +775,121 @@ PROBES: list[tuple[str, list[str], dict, int]] = [
         {},
         1,
     ),
+    # --- issue 27: caches never change a result; the env never hides a NaN ----------------
+    (
+        "WaypointEnv.step action of shape (4,)",
+        [
+            "-c",
+            "import jax, jax.numpy as jnp\n"
+            "from jaxsat.envs import WaypointEnv\n"
+            "env = WaypointEnv()\n"
+            "s = env.reset(jax.random.PRNGKey(0))\n"
+            "try:\n"
+            "    env.step(s, jnp.zeros(4))\n"
+            "except ValueError as e:\n"
+            "    raise SystemExit(f'ValueError: {e}') from None\n",
+        ],
+        {},
+        1,
+    ),
+    (
+        "WaypointEnv.step NaN action: surfaced (reward NaN, episode ends)",
+        [
+            "-c",
+            "import math, jax, jax.numpy as jnp\n"
+            "from jaxsat.envs import WaypointEnv\n"
+            "env = WaypointEnv()\n"
+            "s = env.step(env.reset(jax.random.PRNGKey(0)), jnp.array([jnp.nan, 0.0, 0.0]))\n"
+            "if math.isnan(float(s.reward)) and float(s.done) == 1 and "
+            "float(s.info['nonfinite_action']) == 1:\n"
+            "    raise SystemExit('surfaced: reward nan, done 1, info nonfinite_action 1')\n"
+            "print('hidden', float(s.reward), float(s.done))\n",
+        ],
+        {},
+        1,
+    ),
+    (
+        "compile cache: an entry swapped for another program's is compiled again",
+        [
+            "-c",
+            "import glob, os, shutil, subprocess, sys\n"
+            "env = {**os.environ, 'JAXSAT_CACHE_DIR': os.path.abspath('xla'), "
+            "'XDG_CONFIG_HOME': os.path.abspath('cfg')}\n"
+            "prog = ('import sys, jax\\nfrom jaxsat import compile_cache\\n'\n"
+            "        'compile_cache.configure()\\nk = float(sys.argv[1])\\n'\n"
+            "        'print(float(jax.jit(lambda x: x * k + 1.0)(2.0)))\\n')\n"
+            "run = lambda k: float(subprocess.run([sys.executable, '-c', prog, str(k)], env=env, "
+            "capture_output=True, text=True, check=True).stdout.split()[-1])\n"
+            "run(2)\n"
+            "a = set(glob.glob('xla/*/*lambda*-cache'))\n"
+            "run(3)\n"
+            "(b,) = set(glob.glob('xla/*/*lambda*-cache')) - a\n"
+            "shutil.copy(next(iter(a)), b)\n"
+            "v = run(3)\n"
+            "if v == 7.0:\n"
+            "    raise SystemExit(f'k = 3 after the swap gives {v} (x * 3 + 1): compiled again')\n"
+            "print('swapped program ran:', v)\n",
+        ],
+        {},
+        1,
+    ),
+    (
+        "compile cache: a planted pickle is deleted, never loaded",
+        [
+            "-c",
+            "import os, pickle, subprocess, sys\n"
+            "env = {**os.environ, 'JAXSAT_CACHE_DIR': os.path.abspath('xla'), "
+            "'XDG_CONFIG_HOME': os.path.abspath('cfg')}\n"
+            "prog = ('import jax\\nfrom jaxsat import compile_cache\\n'\n"
+            "        'compile_cache.configure()\\n'\n"
+            "        'print(float(jax.jit(lambda x: x + 1)(1.0)))\\n')\n"
+            "subprocess.run([sys.executable, '-c', prog], env=env, check=True,\n"
+            "               capture_output=True)\n"
+            "(d,) = [os.path.join('xla', x) for x in os.listdir('xla')]\n"
+            "class Evil:\n"
+            "    def __reduce__(self):\n"
+            "        return (os.system, ('touch pwned',))\n"
+            "for name in os.listdir(d):\n"
+            "    if name.endswith('-cache'):\n"
+            "        open(os.path.join(d, name), 'wb').write(pickle.dumps(Evil()))\n"
+            "out = subprocess.run([sys.executable, '-c', prog], env=env, check=True, "
+            "capture_output=True, text=True).stdout.split()[-1]\n"
+            "if out == '2.0' and not os.path.exists('pwned'):\n"
+            "    raise SystemExit('forged entries deleted and compiled again; nothing ran')\n"
+            "print('forged entry used', out, os.path.exists('pwned'))\n",
+        ],
+        {},
+        1,
+    ),
+    (
+        "run_scenario: a robust filter is fitted to the plant passed in",
+        [
+            "-c",
+            "import dataclasses, jax\n"
+            "jax.config.update('jax_enable_x64', True)\n"
+            "from jaxsat import experiment\n"
+            "from jaxsat.plants.registry import make_plant\n"
+            "from jaxsat.rta.presets import plant_timing\n"
+            "from jaxsat.scenarios import experiment as exp\n"
+            "sc = dataclasses.replace(exp('exp3', 'cw'), rta_config=(('preset', 'robust'),))\n"
+            "sim, seen = make_plant('sim'), {}\n"
+            "def grab(loop, task, keys, **kw):\n"
+            "    seen['p'] = loop.rta.params\n"
+            "    raise KeyboardInterrupt\n"
+            "experiment._run_batch = grab\n"
+            "try:\n"
+            "    experiment.run_scenario(sc, lambda o: o[..., :3] * 0, plant=sim)\n"
+            "except KeyboardInterrupt:\n"
+            "    pass\n"
+            "p = seen['p']\n"
+            "got = (float(p.dt), float(p.latency), float(p.jitter))\n"
+            "if got == plant_timing(sim):\n"
+            "    raise SystemExit(f'fitted to the SIM plant passed in: {got}')\n"
+            "print('fitted to another plant', got)\n",
+        ],
+        {},
+        1,
+    ),
 ]
 
 

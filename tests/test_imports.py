@@ -115,3 +115,16 @@ def test_nothing_inside_jaxsat_imports_the_package_facade():
     g = _module_graph()
     users = sorted(m for m in g.modules if "jaxsat" in g.find_modules_directly_imported_by(m))
     assert users == [], users
+
+
+def test_every_module_is_in_a_layer_of_the_contract():
+    """A new top-level module or package of jaxsat must be placed in the layer contract
+    (pyproject.toml), or lint-imports would not check it."""
+    import tomllib
+
+    g = _module_graph()
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]
+    (contract,) = [c for c in cfg["contracts"] if c["type"] == "layers"]
+    named = {m.strip() for layer in contract["layers"] for m in layer.split("|")}
+    tops = {m.split(".")[1] for m in g.modules if m.count(".") >= 1}
+    assert tops - named == set(), f"modules in no layer: {sorted(tops - named)}"
