@@ -95,6 +95,10 @@ class LoadedPolicy:
     def __post_init__(self):
         _register_pytree()
 
+    def __setstate__(self, state):  # unpickled (a Ray worker, a subprocess): a pytree there too
+        self.__dict__.update(state)
+        _register_pytree()
+
     def __call__(self, obs):
         return self.fn(obs) if self.params is None else self.fn(self.params, obs)
 

@@ -95,3 +95,21 @@ def test_env_step_refuses_a_misshapen_action(waypoint_env, shape):
     s = waypoint_env.reset(jax.random.PRNGKey(0))
     with pytest.raises(ValueError, match=r"action must have shape \(3,\)"):
         waypoint_env.step(s, jnp.zeros(shape, jnp.float32))
+
+
+def test_an_unpickled_policy_is_a_pytree_in_a_fresh_process(tmp_path, policies):
+    """A policy sent to another process (a Ray worker) keeps its weights as data there: it is
+    a pytree of its weights, not an opaque object whose weights a program would bake in."""
+    import pickle
+    import subprocess
+    import sys
+
+    f = tmp_path / "p.pkl"
+    f.write_bytes(pickle.dumps(policies[0]))
+    code = (
+        "import pickle, sys, jax\n"
+        f"p = pickle.loads(open({str(f)!r}, 'rb').read())\n"
+        "print(len(jax.tree_util.tree_leaves(p)))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert int(out.stdout.split()[-1]) == len(jax.tree_util.tree_leaves(policies[0])) > 0

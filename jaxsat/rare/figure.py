@@ -50,7 +50,7 @@ def _score_label(event) -> str:
     unit = UNITS.get(c.metric, "")
     return (
         f"event score: {c.metric} margin past {c.threshold:g}"
-        + (f", {unit}" if unit else "")
+        + (f" [{unit}]" if unit else "")
         + " (>= 0: event)"
     )
 
