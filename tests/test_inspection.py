@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from jaxsat.tasks.assignment import linear_assignment
-from jaxsat.tasks.inspection import _valid
-from jaxsat.tasks.inspection_geometry import (
+from jaxsat.inspection.assignment import linear_assignment
+from jaxsat.inspection.geometry import (
     InspectionParams,
     draw_geometry,
     inspection_graph,
     inspection_points,
 )
-from jaxsat.tasks.planners import AssignPlanner, GreedyPlanner, travel_cost
+from jaxsat.inspection.planners import AssignPlanner, GreedyPlanner, travel_cost
+from jaxsat.inspection.task import _valid
 
 #: A small task (2 agents, 6 points on a small ellipsoid) so the closed-loop tests stay quick.
 SMALL = dict(n_points=6, n_agents=2, semi_axis_x=120.0, semi_axis_y=150.0, semi_axis_z=120.0,
@@ -72,7 +72,7 @@ def test_params_refuse_bad_values(field, value, match):
 
 
 def test_geometry_inside_keep_out_is_refused():
-    from jaxsat.inspection import check_geometry
+    from jaxsat.inspection.runner import check_geometry
     from jaxsat.rta import RTAFilter, RTAParams
 
     with pytest.raises(ValueError, match="outside r_c"):
@@ -107,7 +107,7 @@ def test_travel_cost_detours_around_the_chief():
 
 
 def _view(points, pos, target, covered, agent):
-    from jaxsat.tasks.inspection_geometry import PlannerView
+    from jaxsat.inspection.geometry import PlannerView
 
     pts = jnp.asarray(points)
     target = jnp.asarray(target, jnp.int32)
@@ -151,7 +151,7 @@ def test_timed_out_point_goes_to_another_agent():
 
 @pytest.fixture(scope="module")
 def small_runs(ll_policy):
-    from jaxsat.inspection import make_planner, run_inspection_batch
+    from jaxsat.inspection.runner import make_planner, run_inspection_batch
 
     p = InspectionParams(**SMALL)
     return {  # greedy without the RTA (the sweep test below reuses its program), assign with it
@@ -182,10 +182,10 @@ def test_small_task_covers_every_point_consistently(small_runs):
 
 def test_record_buffer_holds_every_decision(ll_policy):
     from jaxsat.experiment import controller_for
+    from jaxsat.inspection.planners import PPOPlanner
+    from jaxsat.inspection.task import run_batch
     from jaxsat.loop import ClosedLoop
     from jaxsat.plants.registry import make_plant
-    from jaxsat.tasks.inspection import run_batch
-    from jaxsat.tasks.planners import PPOPlanner
     from jaxsat.training.hl_ppo import init_network
 
     plant = make_plant("cw")
@@ -225,7 +225,7 @@ def test_gae_matches_a_loop_reference():
 
 
 def test_hl_export_load_roundtrip(tmp_path):
-    from jaxsat.tasks.hl_export import export_hl_policy, load_hl_policy
+    from jaxsat.inspection.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.training.hl_ppo import init_network
 
     net = init_network(jax.random.PRNGKey(4), (8, 8))
@@ -239,7 +239,7 @@ def test_hl_export_load_roundtrip(tmp_path):
 
 
 def test_shipped_hl_policy_loads():
-    from jaxsat.tasks.hl_export import SHIPPED_HL, load_hl_policy
+    from jaxsat.inspection.hl_export import SHIPPED_HL, load_hl_policy
 
     pl = load_hl_policy()
     meta = json.loads((SHIPPED_HL / "policy.json").read_text())

@@ -358,7 +358,7 @@ def test_train_hl_errors_are_one_line_before_training(tmp_path, capsys):
 def test_hl_policy_errors_name_the_file(tmp_path):
     import shutil
 
-    from jaxsat.tasks.hl_export import SHIPPED_HL, load_hl_policy
+    from jaxsat.inspection.hl_export import SHIPPED_HL, load_hl_policy
 
     p = tmp_path / "hl"
     shutil.copytree(SHIPPED_HL, p)

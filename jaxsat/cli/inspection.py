@@ -22,10 +22,10 @@ from jaxsat.cli.common import (
 )
 from jaxsat.cli.output import check_file_target, make_manifest, update_latest, write_manifest
 from jaxsat.constants import RTA_SETTINGS
+from jaxsat.inspection.planners import PLANNER_NAMES
 from jaxsat.metrics import format_cell
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.sweep.inspection import planner_ref
-from jaxsat.tasks.planners import PLANNER_NAMES
 
 __all__ = ["add_inspection_parser", "cmd_inspection", "format_inspection_tables"]
 
@@ -94,13 +94,13 @@ def format_inspection_tables(results: dict) -> str:
 
 def cmd_inspection(args) -> int:
     check_file_target(args.json, args.overwrite)
-    from jaxsat.tasks.inspection_geometry import InspectionParams
+    from jaxsat.inspection.geometry import InspectionParams
 
     ax, ay, az = args.semi_axes
     params = InspectionParams(
         n_points=args.points, n_agents=args.agents, semi_axis_x=ax, semi_axis_y=ay, semi_axis_z=az
     )  # bad values fail here, before anything compiles
-    from jaxsat.inspection import (
+    from jaxsat.inspection.runner import (
         check_geometry,
         make_inspection_filter,
         make_planner,

@@ -177,7 +177,7 @@ def _ll_policy(p, args, saved):
     """The LL policy (loaded before anything compiles; one line if it cannot be) and its name:
     --ll-policy, else a resumed run's own, else the shipped ll_ppo."""
     from jaxsat.identity import DEFAULT_POLICY_NAME
-    from jaxsat.tasks.hl_export import HL_FORMAT
+    from jaxsat.inspection.hl_export import HL_FORMAT
     from jaxsat.training.checkpoints import load_policy
 
     name = args.ll_policy
@@ -193,7 +193,7 @@ def _ll_policy(p, args, saved):
 
 
 def _compare(cfg, planner, ll_policy, runs: int, seed: int) -> dict:
-    from jaxsat.inspection import make_planner, run_inspection_batch, summarize_inspection
+    from jaxsat.inspection.runner import make_planner, run_inspection_batch, summarize_inspection
 
     out = {}
     for name, pl in (
@@ -229,8 +229,8 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the RTA filter computes in float64
+    from jaxsat.inspection.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.sharding import batch_mesh
-    from jaxsat.tasks.hl_export import export_hl_policy, load_hl_policy
     from jaxsat.training.hl_ppo import train_hl
 
     ll, ll_name = _ll_policy(p, args, saved)

@@ -19,6 +19,8 @@ import jax
 
 from jaxsat.dynamics.lab_safety import SafetyParams
 from jaxsat.dynamics.quadrotor import GustParams, MocapParams, QuadParams
+from jaxsat.inspection.geometry import InspectionParams
+from jaxsat.inspection.planners import PLANNER_NAMES
 from jaxsat.params import data_fields
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.j2 import ChiefOrbit, J2Plant
@@ -26,8 +28,6 @@ from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.plants.timing import Timing
 from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
 from jaxsat.scenarios import EXPERIMENTS
-from jaxsat.tasks.inspection_geometry import InspectionParams
-from jaxsat.tasks.planners import PLANNER_NAMES
 
 __all__ = [
     "Factor",

@@ -34,18 +34,18 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.identity import check_same_policy, policy_ref
-from jaxsat.inspection import (
+from jaxsat.inspection.geometry import InspectionParams
+from jaxsat.inspection.runner import (
     check_geometry,
     make_inspection_filter,
     make_planner,
     run_inspection_batch,
 )
+from jaxsat.inspection.task import SUMMARY_METRICS
 from jaxsat.plants.registry import make_plant
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, _check_int, _parse_levels
 from jaxsat.sweep.factors import INSPECTION_FACTORS
 from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore, _column_types
-from jaxsat.tasks.inspection import SUMMARY_METRICS
-from jaxsat.tasks.inspection_geometry import InspectionParams
 
 __all__ = ["InspectionSweep", "inspection_sweep", "planner_ref"]
 

@@ -9,10 +9,10 @@ from pathlib import Path
 
 from jaxsat.experiment import METRICS
 from jaxsat.identity import check_same_policy
+from jaxsat.inspection.task import SUMMARY_METRICS
 from jaxsat.locks import OutputError, OutputLock
 from jaxsat.sweep.design import SweepDesign
 from jaxsat.sweep.factors import FACTORS, INSPECTION_FACTORS
-from jaxsat.tasks.inspection import SUMMARY_METRICS
 
 MANIFEST_FORMAT = "jaxsat-sweep/1"
 

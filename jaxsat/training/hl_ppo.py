@@ -1,7 +1,7 @@
 """PPO for the high-level inspection planner over the semi-MDP (PureJaxRL-style, optax).
 
 One HL step is one agent's decision; between decisions the LL policy, the RTA filter and the
-plant run until the next agent needs a point (``jaxsat.tasks.inspection``). An iteration runs
+plant run until the next agent needs a point (``jaxsat.inspection.task``). An iteration runs
 ``episodes`` whole inspection episodes at once (one jitted ``vmap`` of the same
 ``run_inspection`` the evaluation uses, split over the host devices), with the stochastic
 ``PPOPlanner`` recording each decision; then PPO epochs on the recorded decisions.
@@ -35,13 +35,13 @@ import optax
 from jaxsat.constants import RTA_SETTINGS
 from jaxsat.experiment import controller_for
 from jaxsat.identity import check_same_policy, policy_ref
-from jaxsat.inspection import check_geometry, make_inspection_filter
+from jaxsat.inspection.planners import N_FEATURES, PPOPlanner, network_apply
+from jaxsat.inspection.runner import check_geometry, make_inspection_filter
+from jaxsat.inspection.task import InspectionParams, run_batch
 from jaxsat.locks import OutputLock
 from jaxsat.loop import ClosedLoop, horizon_steps
 from jaxsat.plants.registry import make_plant
 from jaxsat.sharding import pad_batch, padded_size, shard_batch, shard_map_batch
-from jaxsat.tasks.inspection import InspectionParams, run_batch
-from jaxsat.tasks.planners import N_FEATURES, PPOPlanner, network_apply
 
 __all__ = [
     "HLConfig",

@@ -1,12 +1,12 @@
 """High-level inspection planners: greedy, assignment (Hungarian) and the trained PPO policy.
 
 Every planner is a ``jaxsat.params.config`` pytree called as ``planner(view, key) -> (point
-index, record)`` for the agent ``view.agent`` (``jaxsat.tasks.inspection.PlannerView``); the
+index, record)`` for the agent ``view.agent`` (``jaxsat.inspection.task.PlannerView``); the
 index must be a valid point (the task falls back to the first valid one otherwise).
 
 - ``GreedyPlanner``: the nearest valid point by the travel-cost estimate.
 - ``AssignPlanner``: a minimum-cost assignment of every agent to a distinct valid point
-  (``jaxsat.tasks.assignment``, the Hungarian method); the deciding agent is costed from its
+  (``jaxsat.inspection.assignment``, the Hungarian method); the deciding agent is costed from its
   position, every other agent from where it is heading (its target: its next decision starts
   there), so a point that suits another agent's next leg better is left to it.
 - ``PPOPlanner``: a pointer network over per-point features (``point_features``): a shared MLP
@@ -23,8 +23,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxsat.inspection.assignment import linear_assignment
 from jaxsat.params import config
-from jaxsat.tasks.assignment import linear_assignment
 from jaxsat.validation import check_positive
 
 __all__ = [

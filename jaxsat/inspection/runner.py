@@ -4,7 +4,7 @@
     summary = summarize_inspection(res)       # coverage, coverage_time_s, ... with _min / _max
 
 One jitted program per structure (plant kind, filter passes, planner kind, agent and point
-counts): ``jaxsat.tasks.inspection.run_batch`` over the runs; each run draws its
+counts): ``jaxsat.inspection.task.run_batch`` over the runs; each run draws its
 own starts (and geometry, when ``geometry_spread`` > 0) and noise from its key. The plant, the
 filter, the planner's numbers and the task's numbers are jit arguments (data).
 """
@@ -18,14 +18,14 @@ import jax
 import numpy as np
 
 from jaxsat.experiment import controller_for, run_keys
+from jaxsat.inspection.hl_export import load_hl_policy
+from jaxsat.inspection.planners import PLANNER_NAMES, AssignPlanner, GreedyPlanner
+from jaxsat.inspection.task import SUMMARY_METRICS, InspectionParams, run_batch
 from jaxsat.loop import ClosedLoop, horizon_steps
 from jaxsat.metrics import summarize
 from jaxsat.plants.registry import make_plant
 from jaxsat.rta import RTAFilter
 from jaxsat.rta.presets import rta_params
-from jaxsat.tasks.hl_export import load_hl_policy
-from jaxsat.tasks.inspection import SUMMARY_METRICS, InspectionParams, run_batch
-from jaxsat.tasks.planners import PLANNER_NAMES, AssignPlanner, GreedyPlanner
 
 __all__ = [
     "REPORTED",

@@ -12,7 +12,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from jaxsat.tasks.planners import N_FEATURES, PPOPlanner
+from jaxsat.inspection.planners import N_FEATURES, PPOPlanner
 
 __all__ = ["HL_FORMAT", "SHIPPED_HL", "export_hl_policy", "load_hl_policy"]
 

@@ -2,7 +2,7 @@
 
 A high-level (HL) planner hands each deputy its next inspection point; the low-level (LL)
 policy flies it there through the RTA filter and the plant (``jaxsat.loop.ClosedLoop``).
-Parameters, graph and geometry: ``jaxsat.tasks.inspection_geometry``.
+Parameters, graph and geometry: ``jaxsat.inspection.geometry``.
 
 - **Coverage**: a point is inspected when any deputy's true position comes within
   ``acceptance`` m of it (at a tick end); the first such deputy is its owner.
@@ -20,7 +20,7 @@ The runner is batch-level: the LL ticks of every run are one ``vmap``; decisions
 each round of the decision phase gathers at most ``width`` runs that need one, calls the
 planner on those only and scatters the choices back (rounds repeat until no run needs a
 decision). A planner is any pytree with ``__call__(view, key) -> (point index, record)``
-(``jaxsat.tasks.planners``); ``record`` is what a trainer keeps of the decision (or None).
+(``jaxsat.inspection.planners``); ``record`` is what a trainer keeps of the decision (or None).
 """
 
 from __future__ import annotations
@@ -28,9 +28,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxsat.inspection.geometry import InspectionParams, PlannerView, draw_geometry
 from jaxsat.loop import ClosedLoop
 from jaxsat.tasks.accumulate import init_metrics, metric_summary, update_metrics
-from jaxsat.tasks.inspection_geometry import InspectionParams, PlannerView, draw_geometry
 
 __all__ = ["InspectionParams", "run_batch", "summary", "SUMMARY_METRICS"]
 
