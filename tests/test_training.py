@@ -53,6 +53,8 @@ def smoke_run(tmp_path_factory):
 def test_smoke_training_end_to_end(smoke_run):
     run, out = smoke_run
     cfg = PRESETS["smoke"]
+    assert out.splitlines()[0].startswith("note: the smoke preset is a pipeline check")
+    assert out.rstrip().endswith("train with the default preset (python train.py) for one")
     # progress lines: steps, steps/s, success, return, elapsed, ETA
     lines = [ln for ln in out.splitlines() if ln.startswith("step ")]
     assert len(lines) == cfg.num_evals

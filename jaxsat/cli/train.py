@@ -44,6 +44,12 @@ from jaxsat.locks import OutputLock
 from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
 from jaxsat.training.rundir import RunError, validate_run_dir
 
+#: What the smoke preset is (said when it starts and after its export).
+SMOKE_NOTE = (
+    "note: the smoke preset is a pipeline check (a few thousand steps): its policy learns "
+    "nothing and is not for use; train with the default preset (python train.py) for one"
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(
@@ -327,6 +333,8 @@ def _main(argv=None) -> int:
     devices = device_count()
     plan = _plan(parser, args, devices)
     on_interrupt(run_dir=plan.run_dir)
+    if args.preset == "smoke":
+        print(SMOKE_NOTE, flush=True)
 
     # --- training (imports jax/brax) --------------------------------------------------------
     from jaxsat._compat import quiet_brax_import
@@ -395,6 +403,8 @@ def _finish(argv, args, plan: _Plan, res, devices: int, t0: float) -> int:
     info["policy"] = policy_ref(ck.load_policy(plan.export_dir), str(plan.export_dir))
     (plan.run_dir / "run.json").write_text(json.dumps(info, indent=2))
     print(f"exported policy to {plan.export_dir} (total {time.time() - t0:.1f} s this call)")
+    if args.preset == "smoke":
+        print(SMOKE_NOTE)
     return 0
 
 
