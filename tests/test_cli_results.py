@@ -63,6 +63,15 @@ def test_rta_params_scenario_keeps_r_c_and_v_c_and_second_run_is_refused(files, 
     assert m["min_separation_m_min"] >= 79.5
     assert m["max_speed_max"] <= 2.05
     assert m["targets_reached"] == 2
+    import csv
+
+    (row,) = list(csv.DictReader((out / "results.csv").open()))  # the same numbers as a table
+    assert (
+        row["scenario"] == "rc80"
+        and row["plant"] == "cw"
+        and float(row["min_chief_distance_m_min"])
+        == pytest.approx(m["min_chief_distance_m_min"], rel=1e-12)
+    )
     man = json.loads((out / "manifest.json").read_text())
     for key in ("command", "jaxsat_version", "git_commit", "policy", "seeds", "plants", "versions"):
         assert key in man

@@ -235,6 +235,18 @@ def test_evaluate_compares_policies_side_by_side(tmp_path, capsys):
     argv = ["scenario", "x.toml", "--policy", "ll_ppo", "ll_ppo_clean"]
     assert evaluate.main(argv) == 2
     assert "--policy takes one policy for scenario" in capsys.readouterr().err
+    # run: the folder holds results.csv too, one row per experiment, policy and plant
+    import csv
+
+    res = tmp_path / "run"
+    argv = ["run", "--experiments", "exp1", "--plants", "cw", "--policy", "ll_ppo", "ll_ppo_clean"]
+    assert evaluate.main([*argv, "--baseline-trials", "8", "--out", str(res)]) == 0
+    rows = list(csv.DictReader((res / "results.csv").open()))
+    got = {(r["experiment"], r["policy"], r["plant"]) for r in rows}
+    assert got == {("exp1", p, c) for p in ("ll_ppo", "ll_ppo_clean") for c in ("baseline", "cw")}
+    doc = json.loads((res / "results.json").read_text())
+    (cw,) = [r for r in rows if r["policy"] == "ll_ppo" and r["plant"] == "cw"]
+    assert float(cw["time_s"]) == doc["exp1"]["ll_ppo"]["cw"]["time_s"]
 
 
 def test_policy_labels_and_warm_start_from_an_export():

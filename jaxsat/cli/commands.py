@@ -14,6 +14,7 @@ from jaxsat.cli.common import (
     _rerun_hint,
     _State,
     _write_json,
+    _write_results_csv,
     max_memory,
 )
 from jaxsat.cli.output import (
@@ -190,7 +191,8 @@ def cmd_scenario(args) -> int:
     print(f"({args.runs} runs in {el:.1f} s)")
     (out / "tables.txt").write_text(table + "\n")
     _write_json(out / "results.json", res)
-    written = ["results.json", "tables.txt", "manifest.json"]
+    _write_results_csv(out / "results.csv", {sc.name: {sc.plant: res}}, ("scenario", "plant"))
+    written = ["results.json", "results.csv", "tables.txt", "manifest.json"]
     figs = []
     if drawn:
         targets = [args.figure] if args.figure else [out / "figures" / f"{sc.name}.png"]

@@ -190,18 +190,30 @@ def _plant_presets(plants) -> dict:
     return out
 
 
-def _write_results_csv(path: Path, results: dict) -> None:
+def _write_results_csv(path: Path, results: dict, keys=("experiment", "plant")) -> None:
+    """One CSV row per leaf of ``results`` nested ``len(keys)`` deep (e.g. experiment ->
+    plant -> {metric: value}): the keys' columns, then every metric's (lists joined by ';')."""
+
+    def rows(d, depth, prefix):
+        if depth == len(keys):
+            yield prefix, d
+            return
+        for k, v in d.items():
+            yield from rows(v, depth + 1, (*prefix, k))
+
+    flat = list(rows(results, 0, ()))
+    names = sorted({n for _, m in flat for n in m})
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        names = sorted({k for e in results.values() for m in e.values() for k in m})
-        w.writerow(["experiment", "plant", *names])
-        for e, cols in results.items():
-            for p, m in cols.items():
-                row = []
-                for n in names:
-                    v = m.get(n)
-                    row.append(";".join(map(str, v)) if isinstance(v, (list, tuple)) else v)
-                w.writerow([e, p, *row])
+        w.writerow([*keys, *names])
+        for prefix, m in flat:
+            vals = [m.get(n) for n in names]
+            w.writerow(
+                [
+                    *prefix,
+                    *(";".join(map(str, v)) if isinstance(v, (list, tuple)) else v for v in vals),
+                ]
+            )
 
 
 def _nonfinite_exit(results: dict) -> int:

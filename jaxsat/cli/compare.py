@@ -11,7 +11,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from jaxsat.cli.common import _argv_line, _folder, _nonfinite_exit, _write_json, baseline_metrics
+from jaxsat.cli.common import (
+    _argv_line,
+    _folder,
+    _nonfinite_exit,
+    _write_json,
+    _write_results_csv,
+    baseline_metrics,
+)
 from jaxsat.cli.output import check_file_target, make_manifest, update_latest, write_manifest
 
 __all__ = ["multi_policy", "cmd_compare", "policy_label", "format_baseline_compare"]
@@ -139,6 +146,7 @@ def _compare_run(args) -> int:
     (out / "tables.txt").write_text(tables + "\n")
     doc = {"policies": dict(zip(labels, map(str, args.policies), strict=True)), **results}
     _write_json(out / "results.json", doc)
+    _write_results_csv(out / "results.csv", results, ("experiment", "policy", "plant"))
     if args.json:
         _write_json(args.json, doc)
     print(f"\nwrote {out}/ in {time.perf_counter() - t_start:.0f} s")
