@@ -110,6 +110,17 @@ def test_cached_runs_equal_uncached_after_a_policy_or_source_change(tmp_path):
     fresh = _evaluate(["--policy", str(pol), "--no-cache"], root, cfg, tmp_path / "o3")
     assert cached == fresh and cached != before
 
+    # the two largest entries swapped (the scenario program and the rollout) and another one
+    # forged: the cached run recompiles them and still gives the --no-cache bytes
+    entries = sorted(_entries(root), key=lambda e: e.stat().st_size)
+    big, second, small = entries[-1], entries[-2], entries[0]
+    b1, b2 = big.read_bytes(), second.read_bytes()
+    big.write_bytes(b2)
+    second.write_bytes(b1)
+    small.write_bytes(b"forged")
+    swapped = _evaluate(["--policy", str(pol)], root, cfg, tmp_path / "o2b")
+    assert swapped == fresh
+
     # an edited module: the CW plant's envelope sampled 4 times per tick instead of 10
     src = tmp_path / "src"
     shutil.copytree(ROOT / "jaxsat", src / "jaxsat", ignore=shutil.ignore_patterns("__pycache__"))
