@@ -6,15 +6,14 @@ import argparse
 import csv
 import json
 import math
-import os
 import sys
 from pathlib import Path
 
+from jaxsat.cli.interrupt import leave_interrupted
 from jaxsat.cli.output import (
     new_run_folder,
     prepare_out,
 )
-from jaxsat.locks import release_held
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 from jaxsat.validation import jsonable
 
@@ -232,16 +231,8 @@ def _interrupted_line() -> str:
 
 
 def _exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
-    """Ctrl-C in run/scenario/baseline: one line, exit 130 at once. A KeyboardInterrupt can be
-    swallowed (raised inside a gc callback it is only printed as 'Exception ignored'), so
-    these commands leave by os._exit; everything they keep is already on disk."""
-    try:
-        sys.stdout.flush()
-    except Exception:
-        pass
-    print(_interrupted_line(), file=sys.stderr, flush=True)
-    release_held()  # no lock file left behind
-    os._exit(130)
+    """Ctrl-C in run/scenario/baseline: one line, exit 130 at once (``leave_interrupted``)."""
+    leave_interrupted(_interrupted_line())
 
 
 def _one_line(e: Exception) -> str:

@@ -4,10 +4,9 @@ cores as XLA devices before jax is imported, and the one line an interrupt print
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
-from jaxsat.locks import release_held
+from jaxsat.cli.interrupt import leave_interrupted
 
 __all__ = ["configure_process", "device_count", "exit_on_sigint", "interrupt_line", "on_interrupt"]
 
@@ -68,10 +67,4 @@ def interrupt_line() -> str:
 def exit_on_sigint(signum, frame):  # pragma: no cover - exercised through a real SIGINT
     """Ctrl-C at any point (imports and compiles included): one line, exit 130 at once. A
     checkpoint cut short has no COMPLETE marker and is never picked up (checkpoints.py)."""
-    try:
-        sys.stdout.flush()
-    except Exception:
-        pass
-    print(interrupt_line(), file=sys.stderr, flush=True)
-    release_held()  # no lock file left behind
-    os._exit(130)
+    leave_interrupted(interrupt_line())
