@@ -31,6 +31,7 @@ before its next compile would be sealed by it: the folder must be writable by it
 from __future__ import annotations
 
 import atexit
+import functools
 import hashlib
 import hmac
 import os
@@ -156,8 +157,12 @@ def _key_file() -> Path:
 
 
 def _secret() -> bytes:
-    """The per-user sealing secret (created once, mode 0600)."""
-    path = _key_file()
+    """The per-user sealing secret (created once, mode 0600; read once per process)."""
+    return _secret_at(_key_file())
+
+
+@functools.cache
+def _secret_at(path: Path) -> bytes:
     try:
         key = path.read_bytes()
         if len(key) == 32:
