@@ -11,9 +11,15 @@ Names follow run-time-assurance 1.18.6's zoo classes (zoo/cwh/docking_3d.py, doc
 (Docking2dExplicitOptimizationRTA, states (..., 4), controls (..., 2)), "inspection1v1"
 (Inspection1v1RTA: explicit ASIF over jaxsat.rta.zoo.inspection's eight constraints, states
 (..., 8) with the Sun angle and used delta-v), "lincs" (the paper's filter, jaxsat.rta.RTAFilter
-with preset "pure", "default" or "robust", agents jointly: states (..., A, 6)). The docking
-defaults are the
-peer's: m 12 kg, n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
+with preset "pure", "default" or "robust", agents jointly: states (..., A, 6)),
+"docking3d-latched-switching" (the explicit Simplex latched for latch_time s, default 5;
+rta/simplex.py:69-91; stateful: init/step), "docking3d-delta-v-switching" (the switching
+delta-v budget, SwitchingDeltaVLimitRTA, inspection_1v1.py:625-737: delta_v_limit 20 m/s,
+n_steps 500; stateful), "multi-docking3d-explicit-optimization" (the docking set plus
+deputy-deputy collision and PSM per pair, one ASIF per deputy: states (..., A, 6) with
+A = num_deputies, default 2, deputy_radius 0.25 m: the multi-docking task's 0.5 m collision
+distance; r_max 10 km in the braking bound). The docking defaults are the peer's: m 12 kg,
+n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
 v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis speed limits 10 m/s, control bounds
 +-1 N, backup window 5 s (docking_3d.py:223-239, 326-343, 427-441, 528-545). Adding a filter
 is one entry here.
@@ -21,6 +27,7 @@ is one entry here.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -31,7 +38,9 @@ from jaxsat.rta.zoo.constraints import docking_constraints
 from jaxsat.rta.zoo.explicit import ExplicitASIF, ExplicitSimplex
 from jaxsat.rta.zoo.implicit import ImplicitASIF, ImplicitSimplex
 from jaxsat.rta.zoo.inspection import InspectionSystem, inspection_constraints
+from jaxsat.rta.zoo.latched import DeltaVSwitching, Latched
 from jaxsat.rta.zoo.lincs import LincsFilter
+from jaxsat.rta.zoo.multiagent import MultiAgentFilter, MultiDeputySystem, deputy_constraints
 
 __all__ = ["make", "names"]
 
@@ -102,6 +111,36 @@ def _inspection(p: dict):
     )
 
 
+_MULTI = {"num_deputies": 2, "deputy_radius": 0.25, "r_max": 10000.0, "psm_steps": 100}
+
+
+def _multi_docking(p: dict):
+    """The docking set on each deputy plus deputy_collision_j / deputy_PSM_j (multiagent.py);
+    a_max = u_max/m - 3 n^2 r_max - 2 n vmax, vmax = min(the largest axis speed limit,
+    v0 + v1 r_max), the peer's braking bound (inspection_3d.py:111-115)."""
+    single = _docking(3, ExplicitASIF, p)
+    n, m = p["n"], p["m"]
+    v1 = (4.0 if p["v1_coef"] is None else p["v1_coef"]) * n
+    vlim = max(p["x_vel_limit"], p["y_vel_limit"], p["z_vel_limit"])
+    vmax = min(vlim, p["v0"] + v1 * p["r_max"])
+    a_max = p["u_max"] / m - 3 * n**2 * p["r_max"] - 2 * n * vmax
+    if not a_max > 0:
+        raise ValueError(
+            f"make('multi-docking3d-explicit-optimization'): the braking acceleration a_max = "
+            f"{a_max:g} m/s^2 must be > 0 (raise u_max or lower r_max)"
+        )
+    A = p["num_deputies"]
+    pair = deputy_constraints(
+        A, radius=2.0 * p["deputy_radius"], a_max=a_max, n=n, psm_steps=p["psm_steps"]
+    )
+    asif = dataclasses.replace(
+        single,
+        system=MultiDeputySystem(single.system, A),
+        constraints=(*single.constraints, *pair),
+    )
+    return MultiAgentFilter(asif)
+
+
 # name -> (builder(params), default params)
 _ZOO: dict[str, tuple[Callable, dict]] = {
     "docking3d-explicit-switching": (lambda p: _docking(3, ExplicitSimplex, p), _DOCKING),
@@ -121,6 +160,21 @@ _ZOO: dict[str, tuple[Callable, dict]] = {
         lambda p: _docking(2, ExplicitASIF, p),
         {**_DOCKING, **_ASIF},
     ),
+    "docking3d-latched-switching": (
+        lambda p: Latched(_docking(3, ExplicitSimplex, p), p["latch_time"]),
+        {**_DOCKING, "latch_time": 5.0},
+    ),
+    "docking3d-delta-v-switching": (
+        lambda p: DeltaVSwitching(
+            CWHSystem(3, p["m"], p["n"]),
+            StopLQR(CWHSystem(3, p["m"], p["n"])),
+            limit=float(p["delta_v_limit"]),
+            n_steps=p["n_steps"],
+            u_max=float(p["u_max"]),
+        ),
+        {"m": 12.0, "n": 0.001027, "u_max": 1.0, "delta_v_limit": 20.0, "n_steps": 500},
+    ),
+    "multi-docking3d-explicit-optimization": (_multi_docking, {**_DOCKING, **_ASIF, **_MULTI}),
     "inspection1v1": (_inspection, {**_INSPECTION, **_ASIF}),
     "lincs": (
         lambda p: LincsFilter(RTAParams.preset(p["preset"]), float(p["n"])),
@@ -134,21 +188,32 @@ def names() -> tuple[str, ...]:
     return tuple(_ZOO)
 
 
+#: integer parameters and their ranges; parameters that may be 0
+_INTS = {
+    "qp_iters": (1, 200),
+    "num_deputies": (2, 64),
+    "psm_steps": (1, 10_000),
+    "n_steps": (0, 100_000),
+}
+_NONNEG = ("v0", "v0_distance", "latch_time")
+
+
 def _check_number(name: str, key: str, v) -> None:
     if key == "preset":
         if v not in RTA_PRESETS:
             raise ValueError(f"make({name!r}): preset must be one of {RTA_PRESETS}, got {v!r}")
         return
-    if key == "qp_iters":
-        if not (isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 200):
-            raise ValueError(f"make({name!r}): qp_iters must be an int in [1, 200], got {v!r}")
+    if key in _INTS:
+        lo, hi = _INTS[key]
+        if not (isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi):
+            raise ValueError(f"make({name!r}): {key} must be an int in [{lo}, {hi}], got {v!r}")
         return
     if v is None and key == "v1_coef":
         return
     ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) < 1e30
-    lower_ok = v >= 0 if ok and key in ("v0", "v0_distance") else ok and v > 0
+    lower_ok = v >= 0 if ok and key in _NONNEG else ok and v > 0
     if not (ok and lower_ok):
-        bound = ">= 0" if key in ("v0", "v0_distance") else "> 0"
+        bound = ">= 0" if key in _NONNEG else "> 0"
         raise ValueError(f"make({name!r}): {key} must be a finite number {bound}, got {v!r}")
 
 
