@@ -25,6 +25,7 @@ from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.policy import check_policy_constants
 from jaxsat.rta import RTAFilter
 from jaxsat.rta.presets import rta_params
+from jaxsat.rta.zoo import is_zoo_filter, zoo_rta
 from jaxsat.scenarios import Scenario
 from jaxsat.sharding import pad_batch, padded_size, shard_batch, shard_map_batch
 from jaxsat.tasks.waypoints import WaypointTask, run_batch, task_from_arrays
@@ -69,8 +70,9 @@ def make_plant(scenario: Scenario, **overrides) -> Plant:
 
 
 def with_rta_setting(scenario: Scenario, setting: str | None) -> Scenario:
-    """The scenario under a command's RTA setting (``jaxsat.constants.RTA_SETTINGS``): "off"
-    turns its filter off; a preset or None keeps it (``make_filter`` takes the preset)."""
+    """The scenario under a command's RTA setting (``jaxsat.rta.zoo.rta_setting``): "off"
+    turns its filter off; a preset, a zoo filter name or None keeps it (``make_filter`` takes
+    it)."""
     return scenario.replace(rta=False) if setting == "off" else scenario
 
 
@@ -78,9 +80,20 @@ def make_filter(scenario: Scenario, preset: str | None = None, plant=None, **par
     """The RTA filter of the scenario (None when its RTA is off): `preset` (default: the
     scenario file's ``[rta_params] preset``, else "default") with the scenario's
     ``[rta_params]`` fields (r_c = keep_out_radius unless set) and keyword overrides; the
-    robust preset is fitted to `plant` (default the scenario's) by ``rta_params``."""
+    robust preset is fitted to `plant` (default the scenario's) by ``rta_params``. A zoo
+    filter name instead of a preset: that zoo filter on the plant's mass, mean motion and
+    period (``jaxsat.rta.zoo.zoo_rta``; the scenario's ``[rta_params]`` do not apply)."""
     if not scenario.rta:
         return None
+    if is_zoo_filter(preset):
+        plant = make_plant(scenario) if plant is None else plant
+        return zoo_rta(
+            preset,
+            mass=float(plant.mass),
+            n=float(plant.n),
+            dt=float(plant.dt),
+            agents=scenario.n_agents,
+        )
 
     name, fields = scenario.rta_settings()
     name = preset or name

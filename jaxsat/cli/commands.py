@@ -23,6 +23,7 @@ from jaxsat.cli.output import (
     update_latest,
     write_manifest,
 )
+from jaxsat.cli.task import rta_value
 from jaxsat.constants import RTA_SETTINGS
 from jaxsat.identity import DEFAULT_POLICY_NAME, policy_ref
 
@@ -262,12 +263,16 @@ def cmd_rare(args) -> int:
 
 
 def add_rta_option(p) -> None:
-    """--rta off|pure|default|robust: no filter, or the filter preset where the RTA is on."""
+    """--rta off|pure|default|robust|<zoo name>: no filter, the filter preset where the RTA is
+    on, or an RTA zoo filter there."""
     p.add_argument(
         "--rta",
-        choices=RTA_SETTINGS,
+        type=rta_value,
         default=None,
-        help="off (no filter), or the RTA filter preset where the RTA is on: pure (the "
+        metavar="{" + ",".join(RTA_SETTINGS) + ",<zoo filter>}",
+        help="off (no filter), or the RTA filter where the RTA is on: pure (the "
         "paper's), default, robust (latency-aware, recoverable set, model-error margins; "
-        "docs/rta.md); default: a scenario file's [rta_params] preset, else default",
+        "docs/rta.md) or an RTA zoo filter name (docs/rta.md, e.g. "
+        "docking3d-explicit-optimization); default: a scenario file's [rta_params] preset, "
+        "else default",
     )

@@ -10,6 +10,7 @@
     evaluate.py sweep sweep.toml             # Monte Carlo factor sweep (docs/sweeps.md)
     evaluate.py rare rare.toml --json p.json # rare-event probability (docs/rare.md)
     evaluate.py inspection --runs 64         # HL inspection planners (docs/inspection.md)
+    evaluate.py task docking --policy P --rta docking3d-explicit-optimization --json d.json
 
 run and scenario write a new folder results/<timestamp>-<what>/ (results.json, results.csv,
 tables.txt, manifest.json, figures) and point results/latest at it; --out DIR writes there
@@ -64,6 +65,7 @@ from jaxsat.cli.output import (
     write_manifest,
 )
 from jaxsat.cli.parser import OneLineParser
+from jaxsat.cli.task import add_task_parser
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 
 
@@ -364,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bounds_options(q)
     q.set_defaults(fn=cmd_rare)
     add_inspection_parser(sub, common)
+    add_task_parser(sub)
     return ap
 
 

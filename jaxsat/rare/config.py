@@ -17,15 +17,17 @@ from jaxsat.constants import RTA_SETTINGS
 from jaxsat.metrics import NOT_APPLICABLE
 from jaxsat.rare.search import SMOOTH_METRICS
 from jaxsat.rare.spec import Event, Perturb, _err, _parse_perturb, parse_event
+from jaxsat.rta.zoo.registry import closed_loop_names
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, SweepDesign, _check_value
 from jaxsat.sweep.factors import FACTORS
 from jaxsat.validation import describe, load_input
 
 __all__ = ["RTA_PRESETS", "RareConfig", "load_rare_config"]
 
-#: "off" or a filter preset, applied as the sweep factor ``rta_preset`` (so the robust one is
-#: fitted to each run's plant: its period, latency, jitter and model-error bound)
-RTA_PRESETS = RTA_SETTINGS
+#: "off", a filter preset or an RTA zoo filter the closed loop takes, applied as the sweep
+#: factor ``rta_preset`` (so the robust one is fitted to each run's plant: its period, latency,
+#: jitter and model-error bound; a zoo filter is built on the run's plant)
+RTA_PRESETS = RTA_SETTINGS + closed_loop_names()
 METHODS = ("mc", "ce", "search")
 #: Metrics of the RTA filter's activity: constant 0 with the RTA off.
 _RTA_METRICS = ("rta_active_fraction", "mean_intervention")
@@ -103,7 +105,10 @@ class RareConfig:
         if isinstance(rta, bool):
             rta = "default" if rta else "off"
         if rta not in RTA_PRESETS:
-            raise _err(f"rta must be one of {', '.join(RTA_PRESETS)} (or false), got {rta!r}")
+            raise _err(
+                f"rta must be off, a preset ({', '.join(RTA_SETTINGS[1:])}) or an RTA zoo "
+                f"filter ({', '.join(closed_loop_names())}) (or false), got {rta!r}"
+            )
         method = d["method"]
         if method not in METHODS:
             raise _err(f"method must be one of {', '.join(METHODS)}, got {method!r}")

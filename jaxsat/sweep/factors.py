@@ -27,6 +27,7 @@ from jaxsat.plants.j2 import ChiefOrbit, J2Plant
 from jaxsat.plants.registry import PLANT_NAMES
 from jaxsat.plants.timing import Timing
 from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
+from jaxsat.rta.zoo.registry import closed_loop_names
 from jaxsat.scenarios import EXPERIMENTS
 
 __all__ = [
@@ -93,8 +94,8 @@ _SCENARIO = (
         "choice",
         "rta",
         "structure",
-        "RTAParams.preset: pure / default / robust",
-        RTA_PRESETS,
+        "RTAParams.preset: pure / default / robust, or an RTA zoo filter name",
+        RTA_PRESETS + closed_loop_names(),
         "preset",
     ),
     Factor("waypoint_timeout", "float", "scenario", "data", "s per waypoint task"),
@@ -178,7 +179,11 @@ def _inspection_factors():
     out = [
         Factor("planner", "choice", "inspection", "structure", "HL planner", PLANNER_NAMES),
         FACTORS["plant"],
-        FACTORS["rta_preset"],
+        dataclasses.replace(  # the HL planners' filter: the paper's presets only
+            FACTORS["rta_preset"],
+            doc="RTAParams.preset: pure / default / robust",
+            choices=RTA_PRESETS,
+        ),
     ]
     for f in dataclasses.fields(InspectionParams):
         kind = _kind(f.default)

@@ -24,6 +24,7 @@ from jaxsat.params import replace
 from jaxsat.plants.registry import make_plant as make_preset
 from jaxsat.rta import RTAFilter, RTAParams
 from jaxsat.rta.presets import rta_params
+from jaxsat.rta.zoo import is_zoo_filter, zoo_rta
 from jaxsat.scenarios import AgentSpec, Scenario
 from jaxsat.sweep.design import SweepDesign, expand
 from jaxsat.sweep.factors import FACTORS, Factor, plant_path
@@ -122,9 +123,10 @@ def _plant(scen: Scenario, live: dict):
         raise _wrap(list(live), e, live) from None
 
 
-def _filter(live: dict, plant, preset: str):
+def _filter(live: dict, plant, preset: str, agents: int):
     """The run's filter: the preset (factor ``rta_preset``, else the sweep's) with the RTA
-    factors' values; the robust preset is fitted to the run's plant (``rta_params``)."""
+    factors' values; the robust preset is fitted to the run's plant (``rta_params``). A zoo
+    filter name: that filter on the run's plant (``zoo_rta``; RTAParams factors refused)."""
 
     kw = {
         FACTORS[k].attr: v
@@ -132,6 +134,18 @@ def _filter(live: dict, plant, preset: str):
         if FACTORS[k].target == "rta" and k != "rta_preset"
     }
     preset = live.get("rta_preset", preset)
+    if is_zoo_filter(preset):
+        try:
+            if kw:
+                raise ValueError(
+                    f"factors {sorted(kw)} set the paper's filter's fields; rta_preset "
+                    f"{preset!r} is an RTA zoo filter with its own parameters"
+                )
+            return zoo_rta(
+                preset, mass=float(plant.mass), n=float(plant.n), dt=float(plant.dt), agents=agents
+            )
+        except ValueError as e:
+            raise _wrap(list(kw) + ["rta_preset"], e, live) from None
     try:
         return RTAFilter(rta_params(plant, preset, **kw))
     except ValueError as e:
@@ -170,6 +184,7 @@ class _Objects:
                 continue
             groups.setdefault(f.cls or RTAParams, {})[f.attr] = v
         preset = vals.get("rta_preset", self.rta_preset)
+        preset = "default" if is_zoo_filter(preset) else preset  # fields checked as the paper's
         for cls, kw in groups.items():
             key = ("unapplied", cls, preset, tuple(sorted(kw.items())))
             if key in self.cache:
@@ -207,7 +222,7 @@ class _Objects:
         filt = None
         if rta_on:
             rkey = ("rta",) + self._pick(live, ("rta",)) + pkey  # robust: fitted to the plant
-            filt = self._get(rkey, lambda: _filter(live, plant, self.rta_preset))
+            filt = self._get(rkey, lambda: _filter(live, plant, self.rta_preset, scen.n_agents))
         task = self._get(("task",) + skey[1:], lambda: scenario_task(scen))
         return (exp, kind, rta_on), scen, (plant, filt, task)
 

@@ -16,8 +16,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxsat.params import config
+from jaxsat.rta.zoo.registry import make, parameters
 
-__all__ = ["ZooRTA", "ZooRTAInfo"]
+__all__ = ["ZooRTA", "ZooRTAInfo", "zoo_rta"]
 
 
 @struct.dataclass
@@ -64,3 +65,28 @@ class ZooRTA:
             residual=jnp.where(ok, info.violation, 0.0),
             binding=info.binding,
         )
+
+
+def zoo_rta(name: str, *, mass: float, n: float, dt: float, agents: int) -> ZooRTA:
+    """The zoo filter ``name`` as a closed loop's RTA on a plant of deputy mass kg, mean
+    motion n rad/s and control period dt s with ``agents`` deputies (a multi-deputy filter
+    gets that count). ValueError (one line) for a filter the closed loop cannot take: a
+    stateful one (latched, delta-v budget: their state lives in a task's episode,
+    ``jaxsat.envs.episodes``) or one of other states than (A, 6)."""
+    allowed = parameters(name)
+    kw = {"m": float(mass), "n": float(n), "num_deputies": int(agents)}
+    if "num_deputies" in allowed and agents < 2:
+        raise ValueError(f"--rta {name}: a multi-deputy filter needs at least 2 agents")
+    filt = make(name, **{k: v for k, v in kw.items() if k in allowed})
+    if hasattr(filt, "init"):
+        raise ValueError(
+            f"--rta {name}: a stateful filter (it latches) runs in task episodes "
+            "(evaluate.py task), not in the waypoint closed loop"
+        )
+    system = filt.system
+    if system.dim != 3 or system.state_dim != 6:
+        raise ValueError(
+            f"--rta {name}: filters states of size {system.state_dim} in {system.dim}D; the "
+            "closed loop gives 3D Hill states (A, 6)"
+        )
+    return ZooRTA(filt, step_size=float(dt))

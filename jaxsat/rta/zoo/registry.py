@@ -31,7 +31,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 
-from jaxsat.constants import N_DEFAULT
+from jaxsat.constants import N_DEFAULT, RTA_PRESET_NAMES, RTA_SETTINGS
 from jaxsat.rta.barriers import RTA_PRESETS, RTAParams
 from jaxsat.rta.zoo.backup import CWHSystem, StopLQR
 from jaxsat.rta.zoo.constraints import docking_constraints
@@ -42,7 +42,16 @@ from jaxsat.rta.zoo.latched import DeltaVSwitching, Latched
 from jaxsat.rta.zoo.lincs import LincsFilter
 from jaxsat.rta.zoo.multiagent import MultiAgentFilter, MultiDeputySystem, deputy_constraints
 
-__all__ = ["make", "names"]
+__all__ = [
+    "closed_loop_names",
+    "RTA_PRESET_NAMES",
+    "RTA_SETTINGS",
+    "is_zoo_filter",
+    "make",
+    "names",
+    "parameters",
+    "rta_setting",
+]
 
 _DOCKING = {
     "m": 12.0,
@@ -231,3 +240,39 @@ def make(name: str, **params):
     for k, v in p.items():
         _check_number(name, k, v)
     return build(p)
+
+
+def parameters(name: str) -> tuple[str, ...]:
+    """The keyword parameters ``make(name, ...)`` takes."""
+    if name not in _ZOO:
+        raise ValueError(f"unknown zoo filter {name!r}; known: {', '.join(_ZOO)}")
+    return tuple(sorted(_ZOO[name][1]))
+
+
+def is_zoo_filter(value) -> bool:
+    """``value`` names a zoo filter (``names()``)."""
+    return isinstance(value, str) and value in _ZOO
+
+
+def rta_setting(value, what: str = "--rta") -> str:
+    """A command's RTA value checked: "off", a preset of the paper's filter (pure, default,
+    robust; ``jaxsat.constants.RTA_SETTINGS``) or a zoo filter name -> value. ValueError, one
+    line naming ``what`` and every allowed value, otherwise. (The one parser of --rta values
+    for every command: evaluate, sweeps, rare events, training.)"""
+    if isinstance(value, str) and (value in RTA_SETTINGS or value in _ZOO):
+        return value
+    raise ValueError(
+        f"{what} must be off, a preset ({', '.join(RTA_PRESET_NAMES)}) or a zoo filter "
+        f"({', '.join(_ZOO)}), got {value!r}"
+    )
+
+
+#: Zoo filters that keep a state across steps (init/step) or filter other states than 3D Hill
+#: states (..., 6): not closed-loop RTAs of the waypoint loop (``zoo_rta``).
+_STATEFUL = ("docking3d-latched-switching", "docking3d-delta-v-switching")
+_NOT_HILL6 = ("docking2d-explicit-optimization", "inspection1v1")
+
+
+def closed_loop_names() -> tuple[str, ...]:
+    """The zoo filters the waypoint closed loop takes (``ZooRTA``): stateless, (A, 6) states."""
+    return tuple(k for k in _ZOO if k not in _STATEFUL + _NOT_HILL6)

@@ -1,0 +1,143 @@
+"""Task episodes (jaxsat.envs.episodes), evaluate.py task, and RTA zoo names wherever --rta is
+taken: the filtered episode against a hand-stepped env, the policy refusals, the one-line
+errors, the closed loop's zoo filter on the plant's constants."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxsat.envs import make
+from jaxsat.envs.episodes import check_policy_task, run_episodes
+from jaxsat.rta import zoo
+
+MAX_TIME = 12.0  # s: short docking episodes (12 steps)
+
+
+@pytest.fixture(scope="module")
+def docking_policy():
+    """A freshly initialised policy network of the docking task's shape (8 -> 3)."""
+    from brax.training.acme import running_statistics, specs
+
+    from jaxsat.training.inference import _make_networks, policy_arrays, policy_from_arrays
+
+    cfg = {
+        "observation_size": 8,
+        "action_size": 3,
+        "policy_hidden": [8],
+        "value_hidden": [8],
+        "activation": "tanh",
+        "distribution_type": "tanh_normal",
+        "normalize_observations": True,
+    }
+    nets = _make_networks(cfg)
+    norm = running_statistics.init_state(specs.Array((8,), jnp.float32))
+    params = (norm, nets.policy_network.init(jax.random.PRNGKey(3)))
+    return policy_from_arrays(policy_arrays(params), cfg, None, {"task": "docking"})
+
+
+def test_filtered_episode_is_the_env_stepped_on_the_filtered_action(docking_policy):
+    name = "docking3d-explicit-optimization"
+    res = run_episodes(
+        "docking", docking_policy, episodes=2, seed=1, rta=name, params={"max_time": MAX_TIME}
+    )
+    env = make("docking", max_time=MAX_TIME)
+    filt = zoo.make(name)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(1), i))(
+        jnp.arange(2, dtype=jnp.uint32)
+    )
+    step = jax.jit(env.step)
+    for e in range(2):
+        st = env.reset(keys[e])
+        ret, active, steps = 0.0, 0, 0
+        for _ in range(int(MAX_TIME)):
+            x = np.asarray(env.plant.true_state(st.pipeline_state.plant), np.float64)[0]
+            u_des = np.clip(np.asarray(docking_policy(st.obs), np.float64), -1, 1)
+            u, info = filt(x, u_des, 1.0)
+            st = step(st, jnp.asarray(np.asarray(u), jnp.float32))
+            ret += float(st.reward)
+            active += bool(info.active)
+            steps += 1
+            if float(st.done):
+                break
+        assert res["steps"][e] == steps
+        assert res["return"][e] == pytest.approx(ret, rel=1e-5, abs=1e-6)
+        assert res["rta_active_fraction"][e] == pytest.approx(active / steps)
+    assert {"rta_binding_rel_vel", "rta_binding_u_box", "success", "crash"} <= set(res)
+
+
+def test_stateful_filters_run_in_episodes(docking_policy):
+    res = run_episodes(
+        "docking",
+        docking_policy,
+        episodes=2,
+        rta="docking3d-latched-switching",
+        params={"max_time": MAX_TIME},
+    )
+    assert "rta_binding_latched" in res and res["steps"].min() >= 1
+
+
+def test_policy_of_another_task_or_shape_is_refused(docking_policy):
+    with pytest.raises(ValueError, match="trained on task 'docking', not 'waypoint'"):
+        check_policy_task(docking_policy, "waypoint", name="P")
+    odd = type(docking_policy)(
+        docking_policy.fn,
+        docking_policy.controller,
+        {**docking_policy.network_config, "observation_size": 6},
+        {"task": "docking"},
+        params=docking_policy.params,
+    )
+    with pytest.raises(ValueError, match="takes 6 observations and task 'docking' gives 8"):
+        check_policy_task(odd, "docking")
+    with pytest.raises(ValueError, match="task must be one of"):
+        run_episodes("nope", docking_policy, episodes=1)
+
+
+def test_evaluate_task_cli(docking_policy, tmp_path, monkeypatch, capsys):
+    from jaxsat.cli import evaluate
+    from jaxsat.training import checkpoints
+
+    monkeypatch.setattr(checkpoints, "load_policy", lambda p=None, **k: docking_policy)
+    out = tmp_path / "d.json"
+    assert evaluate.main(["task", "docking", "--episodes", "1"]) == 2  # no shipped policy
+    assert "has no shipped policy" in capsys.readouterr().err
+    # the output path is checked before any compute
+    out.write_text("{}")
+    assert evaluate.main(["task", "docking", "--policy", "x", "--json", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    out.unlink()
+    assert evaluate.main(["task", "docking", "--policy", "x", "--rta", "inspection1v1"]) == 2
+    assert "choose a 3D docking filter" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        evaluate.main(["task", "docking", "--rta", "bogus"])
+    err = capsys.readouterr().err
+    assert "docking3d-explicit-optimization" in err and len(err.strip().splitlines()) == 1
+
+
+def test_zoo_names_where_rta_is_taken():
+    from jaxsat.experiment import make_filter, make_plant
+    from jaxsat.rare.config import RareConfig
+    from jaxsat.rta import RTAFilter
+    from jaxsat.scenarios import experiment
+
+    sc = experiment("exp3", "sim")
+    plant = make_plant(sc)
+    rta = make_filter(sc, "docking3d-explicit-optimization", plant)
+    assert isinstance(rta, zoo.ZooRTA) and rta.step_size == plant.dt
+    assert rta.filt.system.m == plant.mass and rta.filt.system.n == plant.n
+    multi = make_filter(sc, "multi-docking3d-explicit-optimization", plant)
+    assert multi.filt.num_deputies == sc.n_agents
+    with pytest.raises(ValueError, match="stateful filter"):
+        make_filter(sc, "docking3d-latched-switching", plant)
+    assert isinstance(make_filter(sc, "default", plant), RTAFilter)  # presets: the paper's
+    base = {"event": "min_chief_distance_m < 1", "method": "mc", "budget": 10}
+    base["perturb"] = {"start_offset_x": {"dist": "normal", "mean": 0.0, "sd": 1.0}}
+    cfg = RareConfig.from_dict({**base, "rta": "docking3d-explicit-switching"})
+    assert cfg.fixed_factors()["rta_preset"] == "docking3d-explicit-switching"
+    with pytest.raises(ValueError, match="RTA zoo filter"):
+        RareConfig.from_dict({**base, "rta": "bogus"})
+    with pytest.raises(ValueError, match="--rta must be off, a preset"):
+        zoo.rta_setting("bogus")
+    assert zoo.rta_setting("lincs") == "lincs" and zoo.rta_setting("off") == "off"
