@@ -4,6 +4,8 @@ errors, the closed loop's zoo filter on the plant's constants."""
 
 from __future__ import annotations
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -141,3 +143,64 @@ def test_zoo_names_where_rta_is_taken():
     with pytest.raises(ValueError, match="--rta must be off, a preset"):
         zoo.rta_setting("bogus")
     assert zoo.rta_setting("lincs") == "lincs" and zoo.rta_setting("off") == "off"
+
+
+def _tiny(path, tmp_path, **changes):
+    import tomllib
+
+    doc = tomllib.loads(open(path).read())
+    doc.update(changes)
+    out = tmp_path / (doc["name"] + ".json")
+    out.write_text(json.dumps(doc))
+    return out
+
+
+def test_sweep_example_on_docking_tiny(docking_policy, tmp_path, monkeypatch, capsys):
+    """examples/sweep_docking.toml with one point, 2 episodes of 12 s: the CLI's task sweep,
+    its table, and a resume that computes nothing (the same rows)."""
+    from jaxsat.cli import evaluate
+    from jaxsat.training import checkpoints
+
+    monkeypatch.setattr(checkpoints, "load_policy", lambda p=None, **k: docking_policy)
+    design = _tiny(
+        "examples/sweep_docking.toml",
+        tmp_path,
+        replicates=2,
+        params={"max_time": MAX_TIME},
+        factors={"rta": ["docking3d-explicit-optimization"]},
+    )
+    out = tmp_path / "t.parquet"
+    argv = ["sweep", str(design), "--policy", "P", "--out", str(out)]
+    assert evaluate.main(argv) == 0
+    text = capsys.readouterr().out
+    assert "2 runs" in text and "success" in text
+    import pyarrow.parquet as pq
+
+    parts = sorted(out.glob("part-*.parquet"))
+    first = pq.read_table(parts[0])
+    assert len(parts) == 1 and first.num_rows == 2
+    assert set(first.column("rta").to_pylist()) == {"docking3d-explicit-optimization"}
+    assert json.loads((out / "_sweep.json").read_text())["task"] == "docking"
+    assert evaluate.main(argv) == 0
+    again = capsys.readouterr()
+    assert "resuming" in again.err and again.out.splitlines()[1:] == text.splitlines()[1:]
+    assert pq.read_table(parts[0]).equals(first)
+    assert evaluate.main([*argv, "--rta", "off"]) == 2  # --rta: the design's key instead
+    assert "does not apply to a task sweep" in capsys.readouterr().err
+
+
+def test_rare_example_on_docking_tiny(docking_policy, tmp_path, monkeypatch, capsys):
+    from jaxsat.cli import evaluate
+    from jaxsat.training import checkpoints
+
+    monkeypatch.setattr(checkpoints, "load_policy", lambda p=None, **k: docking_policy)
+    cfg = _tiny("examples/rare_docking.toml", tmp_path, budget=2, params={"max_time": MAX_TIME})
+    js = tmp_path / "p.json"
+    argv = ["rare", str(cfg), "--policy", "P", "--out", "-", "--json", str(js)]
+    assert evaluate.main(argv) == 0
+    s = json.loads(js.read_text())
+    assert s["runs"] == 2 and s["config"]["task"] == "docking" and 0 <= s["p"] <= 1
+    assert s["config"]["rta"] == "docking3d-explicit-optimization"
+    bad = _tiny("examples/rare_docking.toml", tmp_path, name="b", event="targets_reached < 1")
+    assert evaluate.main(["rare", str(bad), "--policy", "P", "--out", "-"]) == 2
+    assert "unknown metric 'targets_reached'" in capsys.readouterr().err

@@ -67,21 +67,32 @@ def main(args) -> int:
     check_file_target(args.figure, overwrite, "--figure")
     if args.out not in (None, "-") and Path(args.out).exists() and not Path(args.out).is_dir():
         raise ValueError(f"--out {args.out} is a file; the results directory must be a folder")
-    # every factor value at the perturbations' centres, validated before any output
-    try:
-        plan(cfg.sweep_design(1), cfg.points(np.array([[p.a for p in cfg.perturb]], np.float64)))
-    except ValueError as e:
-        raise ValueError(f"rare-event config {args.config}: {e}") from None
-    ce = cfg.ce_opts  # the largest single sweep of the method: bounds before any output
-    stage = {
-        "mc": cfg.budget,
-        "ce": max(ce["runs_per_level"], ce["final_runs"] or 0),
-    }.get(cfg.method, cfg.search_opts["restarts"])
-    check_sweep_bounds(
-        cfg.sweep_design(stage), cfg.chunk or cfg.block, getattr(args, "max_memory", None)
-    )
+    if cfg.task == "waypoint":
+        # every factor value at the perturbations' centres, validated before any output
+        try:
+            centre = cfg.points(np.array([[p.a for p in cfg.perturb]], np.float64))
+            plan(cfg.sweep_design(1), centre)
+        except ValueError as e:
+            raise ValueError(f"rare-event config {args.config}: {e}") from None
+        ce = cfg.ce_opts  # the largest single sweep of the method: bounds before any output
+        stage = {
+            "mc": cfg.budget,
+            "ce": max(ce["runs_per_level"], ce["final_runs"] or 0),
+        }.get(cfg.method, cfg.search_opts["restarts"])
+        check_sweep_bounds(
+            cfg.sweep_design(stage), cfg.chunk or cfg.block, getattr(args, "max_memory", None)
+        )
+        name = args.policy or DEFAULT_POLICY_NAME
+    else:  # a task's episodes (docking): its shipped policy or --policy
+        from jaxsat.cli.task import default_policy
+
+        name = default_policy(cfg.task, args.policy)
     out = None if args.out == "-" else Path(args.out) if args.out else _default_out(cfg.name)
-    policy = load_policy(args.policy)
+    policy = load_policy(name)
+    if cfg.task != "waypoint":
+        from jaxsat.envs.episodes import check_policy_task
+
+        check_policy_task(policy, cfg.task, name=name)
     executor = make_executor(args)  # a bad --ray fails before any output
     banner = (  # printed once the results directory is open (a refused one is one line)
         f"rare {cfg.name}: method {cfg.method}, event {cfg.event}, budget {cfg.budget:,} runs, "
@@ -93,7 +104,7 @@ def main(args) -> int:
             cfg,
             policy,
             out,
-            policy_name=args.policy or DEFAULT_POLICY_NAME,
+            policy_name=name,
             executor=executor,
             max_memory=getattr(args, "max_memory", None),
             banner=banner,

@@ -63,6 +63,8 @@ def main(args) -> int:
     doc = read_mapping_file(args.config, "sweep design")
     if doc.get("task") == "inspection":  # HL inspection planners (jaxsat.sweep.inspection)
         return inspection_main(args, doc)
+    if doc.get("task", "waypoint") != "waypoint":  # a registered task (jaxsat.sweep.tasks)
+        return task_main(args, doc)
     if getattr(args, "rta", None) == "off":
         raise ValueError(
             f"--rta off: a sweep turns its filter off with its design's factor rta = [false] "
@@ -195,4 +197,48 @@ def inspection_main(args, doc: dict) -> int:
         if executor is not None:
             executor.shutdown()
     print(f"wrote {out}")
+    return 0
+
+
+def task_main(args, doc: dict) -> int:
+    """``evaluate.py sweep`` of a design with task = a registered task (docking, ...)."""
+    from jaxsat.cli.task import default_policy
+    from jaxsat.sweep.tasks import TaskSweep, task_metric_columns, task_sweep
+
+    for flag, given in (
+        ("--chunk", getattr(args, "chunk", None) is not None),
+        ("--rta", getattr(args, "rta", None) is not None),
+        ("--max-memory", getattr(args, "max_memory", None) is not None),
+        ("--ray", getattr(args, "ray", None) is not None),
+    ):
+        if given:
+            raise ValueError(
+                f"{flag} does not apply to a task sweep ({args.config}: task = "
+                f"{doc.get('task')!r}): its chunk is one design point and its RTA the design's "
+                "rta key or factor; drop it"
+            )
+    try:
+        design = TaskSweep(doc)
+    except ValueError as e:
+        raise ValueError(f"sweep design {args.config}: {e}") from None
+    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in design.name)
+    out = Path(args.out) if args.out else Path("results") / f"sweep_{safe}.parquet"
+    if out.suffix not in (".csv", ".parquet"):
+        raise ValueError(f"a task sweep writes a .csv or .parquet table, got --out {out}")
+    name = default_policy(design.task, args.policy)
+    policy = load_policy(name)
+    banner = (
+        f"task sweep {design.name} ({design.task}): {len(design.points())} design points x "
+        f"{design.replicates} episode(s) -> {out}"
+    )
+    t0 = time.perf_counter()
+    try:
+        table = task_sweep(design, policy, out, policy_name=name, banner=banner)
+    except KeyboardInterrupt:
+        return report_interrupt(out)
+    print(
+        f"{runs_label(table.num_rows, table.num_rows)} in {out} ({time.perf_counter() - t0:.1f} s)"
+    )
+    for m in task_metric_columns(design.task):
+        print(summary_line(m, table.column(m).to_numpy().astype(float)))
     return 0

@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat.envs.docking import _isotropic
 from jaxsat.envs.registry import TASK_NAMES, TASKS, task_params
 from jaxsat.rta import zoo
 from jaxsat.rta.zoo.registry import RTA_PRESET_NAMES, is_zoo_filter
@@ -40,8 +41,12 @@ from jaxsat.rta.zoo.registry import RTA_PRESET_NAMES, is_zoo_filter
 __all__ = [
     "DEFAULT_POLICIES",
     "EPISODE_TASKS",
+    "START_FACTORS",
     "check_policy_task",
+    "docking_starts",
     "episode_filter",
+    "episode_keys",
+    "episode_keys_of",
     "episode_metric_names",
     "run_episodes",
     "summarize_episodes",
@@ -248,10 +253,39 @@ def _episodes(env, filt, steps, policy, keys, starts):
     return jax.vmap(lambda k, s: _episode(env, filt, steps, policy, k, s))(keys, starts)
 
 
-def episode_keys(seed: int, episodes: int) -> jax.Array:
-    """Episode i's key: fold_in(PRNGKey(seed), i) -> (E, 2)."""
+def episode_keys_of(seed: int, ids) -> jax.Array:
+    """Episode keys fold_in(PRNGKey(seed), id) of the episode ids (E,) -> (E, 2)."""
     base = jax.random.PRNGKey(seed)
-    return jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.arange(episodes, dtype=jnp.uint32))
+    ids = jnp.asarray(np.asarray(ids, np.uint32))
+    return jax.vmap(lambda i: jax.random.fold_in(base, i))(ids)
+
+
+def episode_keys(seed: int, episodes: int) -> jax.Array:
+    """Episode i's key for i < episodes: ``episode_keys_of(seed, range(episodes))``."""
+    return episode_keys_of(seed, np.arange(episodes))
+
+
+#: Per-episode start factors of the docking task (rare events perturb them; m, m/s).
+START_FACTORS = ("start_distance", "start_speed")
+
+
+def docking_starts(task: str, keys, distance, speed, params: dict | None = None) -> np.ndarray:
+    """Docking starts (E, 6) at the given distances (E,) m and speeds (E,) m/s, clipped to
+    the task's range (docking_radius..max_distance, speed >= 0), directions uniform on the
+    sphere from each episode's key (fold_in(key, 1)) -> numpy float64."""
+    if task != "docking":
+        raise ValueError(f"start factors {START_FACTORS} are docking's, not task {task!r}'s")
+    p = task_params(task, **(params or {}))
+    d = np.clip(np.asarray(distance, np.float64), p.docking_radius * 1.0001, p.max_distance)
+    v = np.clip(np.asarray(speed, np.float64), 0.0, None)
+
+    def one(key, r, s):
+        u = jax.random.uniform(jax.random.fold_in(key, 1), (4,), jnp.float64)
+        return jnp.concatenate(
+            [_isotropic(r, u[0], 2 * jnp.pi * u[1]), _isotropic(s, u[2], 2 * jnp.pi * u[3])]
+        )
+
+    return np.asarray(jax.vmap(one)(jnp.asarray(keys), jnp.asarray(d), jnp.asarray(v)))
 
 
 def run_episodes(

@@ -14,12 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from jaxsat.constants import RTA_SETTINGS
+from jaxsat.envs.episodes import episode_filter, episode_metric_names
+from jaxsat.envs.registry import task_params
 from jaxsat.metrics import NOT_APPLICABLE
 from jaxsat.rare.search import SMOOTH_METRICS
 from jaxsat.rare.spec import Event, Perturb, _err, _parse_perturb, parse_event
-from jaxsat.rta.zoo.registry import closed_loop_names
+from jaxsat.rta.zoo.registry import closed_loop_names, rta_setting
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, SweepDesign, _check_value
-from jaxsat.sweep.factors import FACTORS
+from jaxsat.sweep.factors import FACTORS, Factor
 from jaxsat.validation import describe, load_input
 
 __all__ = ["RTA_PRESETS", "RareConfig", "load_rare_config"]
@@ -29,6 +31,9 @@ __all__ = ["RTA_PRESETS", "RareConfig", "load_rare_config"]
 #: jitter and model-error bound; a zoo filter is built on the run's plant)
 RTA_PRESETS = RTA_SETTINGS + closed_loop_names()
 METHODS = ("mc", "ce", "search")
+#: Registered tasks a config may name (``task = "docking"``): their episodes with perturbed
+#: start factors (``jaxsat.envs.episodes.START_FACTORS``)
+RARE_TASKS = ("docking",)
 #: Metrics of the RTA filter's activity: constant 0 with the RTA off.
 _RTA_METRICS = ("rta_active_fraction", "mean_intervention")
 
@@ -65,6 +70,8 @@ class RareConfig:
     search: tuple[tuple[str, object], ...] = ()
     base_dir: str = "."
     raw: str = "{}"  # the config as given (JSON), for the fingerprint
+    task: str = "waypoint"  # "waypoint" (scenario runs) or a registered task (episodes)
+    params: tuple[tuple[str, object], ...] = ()  # the task's parameters (task != waypoint)
 
     _KEYS = (
         "name",
@@ -81,6 +88,8 @@ class RareConfig:
         "fixed",
         "ce",
         "search",
+        "task",
+        "params",
     )
 
     @classmethod
@@ -93,6 +102,10 @@ class RareConfig:
         for k in ("event", "method", "budget", "perturb"):
             if k not in d:
                 raise _err(f"{k!r} is required")
+        if d.get("task", "waypoint") != "waypoint":
+            return cls._from_task_dict(d, base_dir)
+        if "params" in d:
+            raise _err("params are a task's parameters: set task (e.g. 'docking') too")
         name = d.get("name", "rare")
         if not isinstance(name, str) or not name.strip():
             raise _err(f"name must be a non-empty string, got {name!r}")
@@ -106,8 +119,8 @@ class RareConfig:
             rta = "default" if rta else "off"
         if rta not in RTA_PRESETS:
             raise _err(
-                f"rta must be off, a preset ({', '.join(RTA_SETTINGS[1:])}) or an RTA zoo "
-                f"filter ({', '.join(closed_loop_names())}) (or false), got {rta!r}"
+                f"rta must be one of {', '.join(RTA_SETTINGS)} (or false) or an RTA zoo "
+                f"filter ({', '.join(closed_loop_names())}), got {rta!r}"
             )
         method = d["method"]
         if method not in METHODS:
@@ -170,6 +183,84 @@ class RareConfig:
         out._check_sections()
         scen = out.sweep_design(1).base_scenario()  # fail early on a bad scenario
         out._check_event_applies(scen)
+        return out
+
+    @classmethod
+    def _from_task_dict(cls, d: dict, base_dir) -> RareConfig:
+        """A config on a registered task's episodes (``jaxsat.envs.episodes``): perturbed
+        start factors, the task's metrics, methods mc and ce."""
+        task = d["task"]
+        if task not in RARE_TASKS:
+            raise _err(f"task must be waypoint or one of {', '.join(RARE_TASKS)}, got {task!r}")
+        for k in ("scenario", "plant", "fixed", "search"):
+            if k in d:
+                raise _err(f"{k!r} does not apply to task {task!r}: set its parameters in [params]")
+        name = d.get("name", "rare")
+        if not isinstance(name, str) or not name.strip():
+            raise _err(f"name must be a non-empty string, got {name!r}")
+        params = d.get("params", {})
+        if not isinstance(params, dict):
+            raise _err("params must be a mapping of task parameter -> value")
+        try:
+            task_params(task, **params)
+        except (ValueError, TypeError) as e:
+            raise _err(f"[params]: {e}") from None
+        items = tuple(sorted(params.items()))
+        rta = d.get("rta", "off")
+        if isinstance(rta, bool):
+            rta = "default" if rta else "off"
+        try:
+            episode_filter(rta_setting(rta, "rta"), task, items)
+        except ValueError as e:
+            raise _err(str(e)) from None
+        method = d["method"]
+        if method not in ("mc", "ce"):
+            raise _err(
+                f"method must be mc or ce on task {task!r} (search needs the waypoint "
+                f"runs' smooth surrogates), got {method!r}"
+            )
+        metrics = (*episode_metric_names(task), "rta_active_fraction", "mean_intervention")
+        table = {
+            "start_distance": Factor(
+                "start_distance", "float", "task", "data", "start distance, m"
+            ),
+            "start_speed": Factor("start_speed", "float", "task", "data", "start speed, m/s"),
+        }
+        per = d["perturb"]
+        if not isinstance(per, dict) or not per:
+            raise _err("perturb must hold at least one [perturb.<factor>] table")
+        perturb = tuple(_parse_perturb(k, v, table) for k, v in per.items())
+        for k in ("budget", "seed", "block"):
+            v = d.get(k, {"seed": 0, "block": 512}.get(k))
+            lo = 0 if k == "seed" else 1
+            hi = 2**32 - 1 if k == "seed" else MAX_DESIGN_POINTS
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise _err(f"{k} must be an integer in [{lo}, {hi:,}], got {describe(v)}")
+        out = cls(
+            name=name,
+            scenario="",
+            plant="",
+            rta=rta,
+            event=parse_event(d["event"], metrics),
+            method=method,
+            budget=d["budget"],
+            seed=d.get("seed", 0),
+            perturb=perturb,
+            block=d.get("block", 512),
+            ce=tuple({**_SECTIONS["ce"], **d.get("ce", {})}.items()),
+            search=tuple(_SECTIONS["search"].items()),
+            base_dir=str(base_dir),
+            raw=json.dumps(d, sort_keys=True, default=str),
+            task=task,
+            params=items,
+        )
+        bad = set(d.get("ce", {})) - set(_SECTIONS["ce"])
+        if bad:
+            raise _err(f"[ce]: unknown key(s) {sorted(bad)}; known: {', '.join(_SECTIONS['ce'])}")
+        out._check_sections()
+        for c in out.event.clauses:
+            if c.metric in _RTA_METRICS and rta == "off":
+                raise _err(f"event {str(c)!r}: {c.metric} is 0 in every run with rta = 'off'")
         return out
 
     def _check_event_applies(self, scen) -> None:
@@ -296,6 +387,18 @@ class RareConfig:
         return hashlib.sha256(self.raw.encode()).hexdigest()[:16]
 
     def to_json(self) -> dict:
+        if self.task != "waypoint":
+            return {
+                "name": self.name,
+                "task": self.task,
+                "params": dict(self.params),
+                "rta": self.rta,
+                "event": str(self.event),
+                "method": self.method,
+                "budget": self.budget,
+                "seed": self.seed,
+                "perturb": {p.name: p.to_json() for p in self.perturb},
+            }
         return {
             "name": self.name,
             "scenario": self.scenario,

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat.envs.episodes import docking_starts, episode_keys_of, run_episodes
+from jaxsat.envs.registry import task_params
 from jaxsat.experiment import METRICS
 from jaxsat.identity import check_same_policy, policy_ref
 from jaxsat.locks import OutputLock
@@ -132,6 +134,8 @@ class Engine:
         """Metric columns (METRICS -> (n,)) of the runs at physical factor values x (n, d)."""
 
         cfg = self.cfg
+        if cfg.task != "waypoint":
+            return self._evaluate_task(np.asarray(x, np.float64), seed)
         design = cfg.sweep_design(len(x), tag=stage, seed=seed)
         table = run_sweep(
             design,
@@ -148,6 +152,27 @@ class Engine:
         )
         self.runs += len(x)
         return {m: table.column(m).to_numpy() for m in METRICS}
+
+    def _evaluate_task(self, x: np.ndarray, seed: int) -> dict:
+        """A task's episodes at start factors x (n, d) (docking: start_distance, start_speed;
+        a factor not perturbed takes its range's middle), batched in one program; kept in
+        memory (the results directory holds the manifest, not per-stage tables)."""
+        cfg, p = self.cfg, dict(self.cfg.params)
+        par = task_params(cfg.task, **p)
+        vals = {
+            "start_distance": np.full(len(x), 0.5 * sum(par.start_radius)),
+            "start_speed": np.full(len(x), 0.5 * sum(par.start_speed)),
+        }
+        for j, pert in enumerate(cfg.perturb):
+            vals[pert.name] = x[:, j]
+        keys = episode_keys_of(seed, np.arange(self.runs, self.runs + len(x)))
+        starts = docking_starts(cfg.task, keys, vals["start_distance"], vals["start_speed"], p)
+        res = run_episodes(cfg.task, self.policy, keys=keys, starts=starts, rta=cfg.rta, params=p)
+        self.runs += len(x)
+        n = len(x)
+        return {
+            m: res.get(m, np.zeros(n)) for m in (*res, "rta_active_fraction", "mean_intervention")
+        }
 
 
 def _x_of(cfg: RareConfig, z: np.ndarray) -> np.ndarray:

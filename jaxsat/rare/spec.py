@@ -71,8 +71,9 @@ class Event:
         return " or ".join(str(c) for c in self.clauses)
 
 
-def parse_event(spec) -> Event:
-    """``"<metric> <op> <threshold>"`` or a list of them (any holds)."""
+def parse_event(spec, metrics=METRICS) -> Event:
+    """``"<metric> <op> <threshold>"`` or a list of them (any holds); metrics: the allowed
+    metric names (default the scenario runs' METRICS)."""
     items = spec if isinstance(spec, (list, tuple)) else [spec]
     if not items:
         raise _err("event: empty list")
@@ -84,8 +85,8 @@ def parse_event(spec) -> Event:
         if m is None:
             raise _err(f"event {s!r} is not '<metric> <op> <threshold>' (op one of < <= > >=)")
         metric, op, thr = m.groups()
-        if metric not in METRICS:
-            raise _err(f"event {s!r}: unknown metric {metric!r}; metrics: {', '.join(METRICS)}")
+        if metric not in metrics:
+            raise _err(f"event {s!r}: unknown metric {metric!r}; metrics: {', '.join(metrics)}")
         try:
             t = float(thr)
         except ValueError:
@@ -126,11 +127,13 @@ class Perturb:
         return {"dist": "uniform", "min": self.a, "max": self.b}
 
 
-def _parse_perturb(name: str, spec) -> Perturb:
+def _parse_perturb(name: str, spec, factors=None) -> Perturb:
+    """One [perturb.<factor>] table; factors: the factor table (default the sweep's FACTORS)."""
+    factors = FACTORS if factors is None else factors
     where = f"perturb.{name}"
-    if name not in FACTORS:
-        raise _err(f"unknown factor {name!r} in [{where}]; known factors: {', '.join(FACTORS)}")
-    f = FACTORS[name]
+    if name not in factors:
+        raise _err(f"unknown factor {name!r} in [{where}]; known factors: {', '.join(factors)}")
+    f = factors[name]
     if f.kind != "float":
         raise _err(f"[{where}]: a {f.kind} factor cannot be perturbed continuously")
     if getattr(f, "role", "data" if f.batched else "structure") == "structure":
