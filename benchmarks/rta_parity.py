@@ -62,7 +62,17 @@ INSTALL = [
     ["--no-deps", "run-time-assurance==1.18.6", "safe-autonomy-simulation==2.2.1"],
 ]
 # the zoo names that are the peer's classes ("lincs" is jaxsat's own)
-PEER_FILTERS = [name for name in zoo.names() if name != "lincs"]
+PEER_FILTERS = [
+    name
+    for name in zoo.names()
+    if name
+    not in (
+        "lincs",
+        "docking3d-latched-switching",
+        "docking3d-delta-v-switching",
+        "multi-docking3d-explicit-optimization",
+    )
+]
 SOLVE_TOL = 1e-6  # N: parity of ASIF actions where the peer solves
 FEAS_TOL = 1e-6  # jaxsat's hard-row violation above which it reports an infeasible QP
 
@@ -192,17 +202,25 @@ def lqr_desired():
 
 
 def jaxsat_closed_loop(filt, x0, steps: int):
-    """The peer's test loop in jaxsat: scan of (desired LQR, filter, exact ZOH step)."""
+    """The peer's test loop in jaxsat: scan of (desired LQR, filter, exact ZOH step); a
+    stateful filter (latched) carries its state from ``init``."""
     K = jnp.asarray(lqr_desired())
     sys_ = filt.system
+    stateful = hasattr(filt, "init")
 
-    def body(x, _):
+    def body(carry, _):
+        x, fs = carry
         u_d = jnp.clip(K @ x, -1.0, 1.0)
-        u, info = filt(x[None], u_d[None], 1.0)
+        if stateful:
+            u, info, fs = filt.step(fs, x[None], u_d[None], 1.0)
+        else:
+            u, info = filt(x[None], u_d[None], 1.0)
         x1 = sys_.step(x, u[0], 1.0)
-        return x1, (x1, u[0], info.active[0])
+        return (x1, fs), (x1, u[0], info.active[0])
 
-    _, (xs, us, act) = jax.jit(lambda x: jax.lax.scan(body, x, None, length=steps))(x0)
+    fs0 = filt.init((1,)) if stateful else None
+    run = jax.jit(lambda x: jax.lax.scan(body, (x, fs0), None, length=steps)[1])
+    xs, us, act = run(x0)
     xs = np.concatenate([np.asarray(x0)[None], np.asarray(xs)])
     inside = np.flatnonzero(np.linalg.norm(xs[1:, :3], axis=1) < 1.0)
     end = (inside[0] + 1) if inside.size else steps
@@ -221,10 +239,10 @@ def compare_closed_loop(name: str, py: Path, x64: bool, steps: int = 5000) -> di
     )
     m = min(len(xs), len(peer["states"]))
     pos = np.max(np.linalg.norm(xs[:m, :3] - peer["states"][:m, :3], axis=1))
-    mins = {c.name: float(np.min(np.asarray(c.raw(jnp.asarray(xs))))) for c in filt.constraints}
+    cons = getattr(filt, "simplex", filt).constraints
+    mins = {c.name: float(np.min(np.asarray(c.raw(jnp.asarray(xs))))) for c in cons}
     peer_mins = {
-        c.name: float(np.min(np.asarray(c.raw(jnp.asarray(peer["states"])))))
-        for c in filt.constraints
+        c.name: float(np.min(np.asarray(c.raw(jnp.asarray(peer["states"]))))) for c in cons
     }
     return {
         "steps_jaxsat": len(xs) - 1,
@@ -238,6 +256,36 @@ def compare_closed_loop(name: str, py: Path, x64: bool, steps: int = 5000) -> di
     }
 
 
+def compare_deputy(n: int, seed: int, py: Path, x64: bool) -> dict:
+    """The deputy-deputy collision and PSM constraints (jaxsat.rta.zoo.multiagent) against the
+    peer's (inspection_3d.py:300-474) on n joint states of two deputies 0.3..30 m apart:
+    values and gradients."""
+    from jaxsat.rta.zoo.multiagent import deputy_collision, deputy_psm
+
+    rng = np.random.default_rng(seed)
+    own = np.concatenate([rng.normal(size=(n, 3)) * 100.0, rng.normal(size=(n, 3)) * 0.2], 1)
+    d = rng.normal(size=(n, 3))
+    d *= (10.0 ** rng.uniform(-0.5, 1.5, n) / np.linalg.norm(d, axis=1))[:, None]
+    states = np.concatenate([own, own + np.concatenate([d, rng.normal(size=(n, 3)) * 0.3], 1)], 1)
+    R, a_max = 10.0, 0.03  # the peer's 2 x 5 m deputy radius; a braking bound
+    peer = run_peer(
+        py, "deputy", {"name": "deputy", "states": states, "radius": R, "a_max": a_max}, x64
+    )
+    x = jnp.asarray(states)
+    fns = {
+        "collision": lambda s: deputy_collision(s, index=1, radius=R, a_max=a_max),
+        "psm": lambda s: deputy_psm(s, index=1, radius=R, n=0.001027, dt=1.0, steps=100),
+    }
+    out = {"states": n}
+    for k, f in fns.items():
+        val = np.asarray(jax.jit(f)(x))
+        grad = np.asarray(jax.jit(jax.vmap(jax.grad(f)))(x))
+        out[f"{k}_max_value_diff"] = float(np.max(np.abs(val - peer[f"{k}_value"])))
+        out[f"{k}_max_grad_diff"] = float(np.max(np.abs(grad - peer[f"{k}_grad"])))
+        out[f"{k}_negative_states"] = int(np.sum(peer[f"{k}_value"] < 0))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--states", type=int, default=10_000)
@@ -245,9 +293,32 @@ def main(argv=None):
     ap.add_argument("--filters", nargs="*", default=PEER_FILTERS)
     ap.add_argument("--no-closed-loop", action="store_true")
     ap.add_argument("--peer-float32", action="store_true", help="the peer's default precision")
+    ap.add_argument(
+        "--members",
+        action="store_true",
+        help="only the members the peer's docking classes lack: deputy-deputy constraints "
+        "and the latched Simplex (closed loop)",
+    )
     ap.add_argument("--out", default="results/rta_parity.json")
     a = ap.parse_args(argv)
     py = ensure_peer()
+    if a.members:
+        res = {
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "cpu": _cpu(),
+            "load": os.getloadavg(),
+            "peer_x64": not a.peer_float32,
+            "deputy": compare_deputy(a.states, a.seed, py, not a.peer_float32),
+            "closed_loop": {
+                "docking3d-latched-switching": compare_closed_loop(
+                    "docking3d-latched-switching", py, not a.peer_float32
+                )
+            },
+        }
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(json.dumps(res, indent=1) + "\n")
+        print(json.dumps(res, indent=1))
+        return
     x64 = not a.peer_float32
     res = {
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),

@@ -2,9 +2,12 @@
 
     <venv>/bin/python benchmarks/rta_parity_peer.py random IN.npz OUT.npz
     <venv>/bin/python benchmarks/rta_parity_peer.py closed-loop IN.npz OUT.npz
+    <venv>/bin/python benchmarks/rta_parity_peer.py deputy IN.npz OUT.npz
 
 IN.npz holds ``name`` (a zoo name) and, for ``random``, ``states`` (N, d), ``u_des`` (N, k),
-``step_size``; for ``closed-loop``, ``x0`` (6,), ``steps``, ``step_size``. OUT.npz: the peer's
+``step_size``; for ``closed-loop``, ``x0`` (6,), ``steps``, ``step_size``; for ``deputy``,
+``states`` (N, 12) joint states of two deputies, ``radius``, ``a_max`` (the deputy-deputy
+constraints' values and gradients). OUT.npz: the peer's
 filtered actions, intervening flags, the constraints it reports (ASIF: quadprog's active set,
 ``constraints_causing_intervention``, asif.py:252-257), solver failures (its SolverWarning,
 asif.py:259-264) and the process CPU seconds of the calls; closed-loop also the states.
@@ -19,7 +22,7 @@ import warnings
 
 import numpy as np
 import scipy
-from run_time_assurance.zoo.cwh import docking_2d, docking_3d, inspection_1v1
+from run_time_assurance.zoo.cwh import docking_2d, docking_3d, inspection_1v1, inspection_3d
 from run_time_assurance.zoo.cwh.utils import generate_cwh_matrices
 from safe_autonomy_simulation.dynamics import LinearODEDynamics
 from safe_autonomy_simulation.sims.spacecraft.defaults import M_DEFAULT, N_DEFAULT
@@ -43,6 +46,8 @@ CLASSES = {
     ),
     "docking2d-explicit-optimization": (docking_2d.Docking2dExplicitOptimizationRTA, {}),
     "inspection1v1": (inspection_1v1.Inspection1v1RTA, {}),
+    # the Simplex latching of rta/simplex.py:69-91 at jaxsat's default latch time
+    "docking3d-latched-switching": (docking_3d.Docking3dExplicitSwitchingRTA, {"latch_time": 5.0}),
 }
 
 
@@ -130,11 +135,27 @@ def run_closed_loop(inp: dict) -> dict:
     }
 
 
+def run_deputy(inp: dict) -> dict:
+    """The peer's deputy-deputy constraints (zoo/cwh/inspection_3d.py:300-474) on joint states
+    (N, 12) (own deputy first): values and gradients (ConstraintModule.compute / grad,
+    constraint.py:133-189)."""
+    states, R, a_max = inp["states"], float(inp["radius"]), float(inp["a_max"])
+    col = inspection_3d.ConstraintCWHDeputyCollision(collision_radius=R, a_max=a_max, deputy=1)
+    psm = inspection_3d.ConstraintPSMDeputy(
+        collision_radius=R, m=M_DEFAULT, n=N_DEFAULT, dt=1, steps=100, deputy=1
+    )
+    out = {}
+    for key, c in (("collision", col), ("psm", psm)):
+        out[f"{key}_value"] = np.array([float(c.compute(x, c.params)) for x in states])
+        out[f"{key}_grad"] = np.array([np.asarray(c.grad(x, c.params)) for x in states])
+    return out
+
+
 def main(argv):
     mode, src, dst = argv
     inp = dict(np.load(src, allow_pickle=False))
-    out = run_random(inp) if mode == "random" else run_closed_loop(inp)
-    np.savez(dst, **out)
+    fn = {"random": run_random, "closed-loop": run_closed_loop, "deputy": run_deputy}[mode]
+    np.savez(dst, **fn(inp))
 
 
 if __name__ == "__main__":

@@ -163,6 +163,8 @@ def cmd_scenario(args) -> int:
                 "scenario_file": str(Path(args.file).resolve()),
                 "scenario": sc.to_dict(),
                 "runs": args.runs,
+                "task": "waypoint",
+                "rta": args.rta,
             },
         ),
     )

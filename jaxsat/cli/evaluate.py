@@ -108,6 +108,8 @@ def cmd_run(args) -> int:
             "runs": args.runs,
             "baseline_trials": args.baseline_trials,
             "figures": not args.no_figures,
+            "task": "waypoint",
+            "rta": args.rta,
         },
     )
     write_manifest(out, manifest)
