@@ -1,5 +1,6 @@
 """One spelling per concept across the commands: the RTA setting is off|pure|default|robust in
-every command that takes --rta, and in every config that names it."""
+every command that takes --rta, and in every config that names it; where a command also takes
+the RTA zoo's filters, it parses them with the one parser (jaxsat.rta.zoo.rta_setting)."""
 
 from __future__ import annotations
 
@@ -9,25 +10,36 @@ import pytest
 
 from jaxsat.cli import evaluate, train, train_hl
 from jaxsat.constants import RTA_SETTINGS
+from jaxsat.rta import zoo
 
 
-def _rta_choices(parser: argparse.ArgumentParser, where: str = "") -> dict:
+def _rta_actions(parser: argparse.ArgumentParser, where: str = "") -> dict:
     out = {}
     for action in parser._actions:
         if "--rta" in action.option_strings:
-            out[where or parser.prog] = tuple(action.choices)
+            out[where or parser.prog] = action
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
-                out.update(_rta_choices(sub, f"{parser.prog} {name}"))
+                out.update(_rta_actions(sub, f"{parser.prog} {name}"))
     return out
 
 
 def test_every_rta_option_is_spelled_off_pure_default_robust():
     found = {}
     for p in (evaluate.build_parser(), train.build_parser(), train_hl.build_parser()):
-        found.update(_rta_choices(p))
-    assert len(found) >= 5, found  # run, scenario, sweep, inspection, train, train hl
-    assert all(c == RTA_SETTINGS for c in found.values()), found
+        found.update(_rta_actions(p))
+    assert len(found) >= 5, found  # run, scenario, sweep, inspection, task, train, train hl
+    zoo_taking = []
+    for where, action in found.items():
+        if action.choices is not None:  # the paper's settings only
+            assert tuple(action.choices) == RTA_SETTINGS, where
+            continue
+        for value in (*RTA_SETTINGS, *zoo.names()):  # the settings and every zoo name
+            assert action.type(value) == value, where
+        with pytest.raises(argparse.ArgumentTypeError, match="off, a preset"):
+            action.type("none")
+        zoo_taking.append(where)
+    assert {"evaluate.py run", "evaluate.py scenario", "evaluate.py task"} <= set(zoo_taking)
 
 
 def test_configs_take_the_same_spelling():
