@@ -266,3 +266,69 @@ def test_new_members_are_registered_and_checked():
     assert "deputy_PSM_2" in f.names
     with pytest.raises(ValueError, match=r"\(\.\.\., 3, 6\)"):
         f(np.zeros((2, 6)), np.zeros((2, 3)), 1.0)
+
+
+def test_joint_qp_matches_quadprog_on_hand_built_joint_rows():
+    """The joint QP over three deputies' thrusts (9 variables): per deputy the docking rows on
+    its own thrust, per pair the deputy rows on both (finite-difference gradients of the hand
+    formulas), against quadprog; a binding pair row is attributed to both deputies."""
+    filt = zoo.make("multi-docking3d-joint-optimization", num_deputies=3)
+    a_max = dict(filt.pair[0].params)["a_max"]
+    rng = np.random.default_rng(7)
+    n = 6
+    base = rng.normal(size=(n, 1, 3)) * 20.0
+    pos = base + rng.normal(size=(n, 3, 3)) * 0.6
+    X = np.concatenate([pos, rng.normal(size=(n, 3, 3)) * 0.15], -1)
+    u_des = rng.uniform(-1, 1, (n, 3, 3))
+    u, info = filt(X, u_des, 1.0)
+    A6 = _A()
+    B = np.zeros((6, 3))
+    B[3:6] = np.eye(3) / M
+    own_alpha = [(0, 0.05, 0, 0.005)] + [(0, 0.0005, 0, 0.001)] * 3
+    pair_alpha = (0, 0.01, 0, 0.001)
+
+    def alpha(h, coefs):
+        if h < 0:
+            coefs = tuple(10 * k for k in coefs)
+        return sum(k * h**j for j, k in enumerate(coefs)) + (-0.01 if h < 0 else 0)
+
+    checked = paired = 0
+    for e in range(n):
+        G, b, pair_rows = [], [], []
+        for i in range(3):
+            hs = _docking_by_hand(X[e, i])
+            for c in range(4):
+                g = _fd(lambda s, c=c: _docking_by_hand(s)[c], X[e, i])
+                row = np.zeros(9)
+                row[3 * i : 3 * i + 3] = g @ B
+                G.append(row)
+                b.append(-(g @ A6 @ X[e, i]) - alpha(hs[c], own_alpha[c]))
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            s = np.concatenate([X[e, i], X[e, j]])
+            for f in (
+                lambda s: _collision_by_hand(s, 0.5, a_max),
+                lambda s: _psm_by_hand(s, 0.5),
+            ):
+                g = _fd(f, s)
+                row = np.zeros(9)
+                row[3 * i : 3 * i + 3], row[3 * j : 3 * j + 3] = g[:6] @ B, g[6:] @ B
+                G.append(row)
+                b.append(-(g[:6] @ A6 @ X[e, i] + g[6:] @ A6 @ X[e, j]) - alpha(f(s), pair_alpha))
+                pair_rows.append((len(G) - 1, i, j))
+        G, b = np.array(G), np.array(b)
+        C = np.concatenate([G, np.eye(9), -np.eye(9)]).T
+        bb = np.concatenate([b, -np.ones(9), -np.ones(9)])
+        try:
+            sol, _, _, _, _, act = quadprog.solve_qp(np.eye(9), u_des[e].reshape(-1), C, bb, 0)
+        except ValueError:
+            assert float(info.violation[e, 0]) > 1e-6
+            continue
+        np.testing.assert_allclose(np.asarray(u[e]).reshape(-1), sol, atol=1e-5)
+        checked += 1
+        act = set(act - 1)
+        for r, i, j in pair_rows:
+            if r in act:
+                k = filt.names.index("deputy_collision" if r % 2 == 0 else "deputy_PSM")
+                paired += 1
+                assert bool(info.binding[e, i, k]) and bool(info.binding[e, j, k])
+    assert checked >= 3 and paired >= 2, (checked, paired)

@@ -131,6 +131,8 @@ def test_zoo_names_where_rta_is_taken():
     assert rta.filt.system.m == plant.mass and rta.filt.system.n == plant.n
     multi = make_filter(sc, "multi-docking3d-explicit-optimization", plant)
     assert multi.filt.num_deputies == sc.n_agents
+    joint = make_filter(sc, "multi-docking3d-joint-optimization", plant)
+    assert joint.filt.num_deputies == sc.n_agents and joint.filt.cw.m == plant.mass
     with pytest.raises(ValueError, match="stateful filter"):
         make_filter(sc, "docking3d-latched-switching", plant)
     assert isinstance(make_filter(sc, "default", plant), RTAFilter)  # presets: the paper's

@@ -18,11 +18,12 @@ delta-v budget, SwitchingDeltaVLimitRTA, inspection_1v1.py:625-737: delta_v_limi
 n_steps 500; stateful), "multi-docking3d-explicit-optimization" (the docking set plus
 deputy-deputy collision and PSM per pair, one ASIF per deputy: states (..., A, 6) with
 A = num_deputies, default 2, deputy_radius 0.25 m: the multi-docking task's 0.5 m collision
-distance; r_max 10 km in the braking bound). The docking defaults are the peer's: m 12 kg,
-n 0.001027 rad/s (safe_autonomy_simulation sims/spacecraft/defaults.py:8-9),
-v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis speed limits 10 m/s, control bounds
-+-1 N, backup window 5 s (docking_3d.py:223-239, 326-343, 427-441, 528-545). Adding a filter
-is one entry here.
+distance; r_max 10 km in the braking bound), "multi-docking3d-joint-optimization" (the same
+rows in one QP over all deputies' thrusts: a pair row acts on both). The docking defaults
+are the peer's: m 12 kg, n 0.001027 rad/s (safe_autonomy_simulation
+sims/spacecraft/defaults.py:8-9), v0 0.2 m/s, v1_coef 4 (3D) / 2 (2D), v0_distance 0 m, axis
+speed limits 10 m/s, control bounds +-1 N, backup window 5 s (docking_3d.py:223-239, 326-343,
+427-441, 528-545). Adding a filter is one entry here.
 """
 
 from __future__ import annotations
@@ -40,7 +41,12 @@ from jaxsat.rta.zoo.implicit import ImplicitASIF, ImplicitSimplex
 from jaxsat.rta.zoo.inspection import InspectionSystem, inspection_constraints
 from jaxsat.rta.zoo.latched import DeltaVSwitching, Latched
 from jaxsat.rta.zoo.lincs import LincsFilter
-from jaxsat.rta.zoo.multiagent import MultiAgentFilter, MultiDeputySystem, deputy_constraints
+from jaxsat.rta.zoo.multiagent import (
+    JointMultiAgentASIF,
+    MultiAgentFilter,
+    MultiDeputySystem,
+    deputy_constraints,
+)
 
 __all__ = [
     "closed_loop_names",
@@ -123,7 +129,7 @@ def _inspection(p: dict):
 _MULTI = {"num_deputies": 2, "deputy_radius": 0.25, "r_max": 10000.0, "psm_steps": 100}
 
 
-def _multi_docking(p: dict):
+def _multi_docking(p: dict, joint: bool = False):
     """The docking set on each deputy plus deputy_collision_j / deputy_PSM_j (multiagent.py);
     a_max = u_max/m - 3 n^2 r_max - 2 n vmax, vmax = min(the largest axis speed limit,
     v0 + v1 r_max), the peer's braking bound (inspection_3d.py:111-115)."""
@@ -135,10 +141,24 @@ def _multi_docking(p: dict):
     a_max = p["u_max"] / m - 3 * n**2 * p["r_max"] - 2 * n * vmax
     if not a_max > 0:
         raise ValueError(
-            f"make('multi-docking3d-explicit-optimization'): the braking acceleration a_max = "
+            "make('multi-docking3d-*'): the braking acceleration a_max = "
             f"{a_max:g} m/s^2 must be > 0 (raise u_max or lower r_max)"
         )
     A = p["num_deputies"]
+    if joint:  # one row per pair on [x_i, x_j]: the pair constraints of two deputies
+        pair = deputy_constraints(
+            2, radius=2.0 * p["deputy_radius"], a_max=a_max, n=n, psm_steps=p["psm_steps"]
+        )
+        return JointMultiAgentASIF(
+            single.system,
+            A,
+            single.constraints,
+            pair,
+            u_max=float(p["u_max"]),
+            epsilon=float(p["epsilon"]),
+            gamma=float(p["gamma"]),
+            qp_iters=p["qp_iters"],
+        )
     pair = deputy_constraints(
         A, radius=2.0 * p["deputy_radius"], a_max=a_max, n=n, psm_steps=p["psm_steps"]
     )
@@ -184,6 +204,10 @@ _ZOO: dict[str, tuple[Callable, dict]] = {
         {"m": 12.0, "n": 0.001027, "u_max": 1.0, "delta_v_limit": 20.0, "n_steps": 500},
     ),
     "multi-docking3d-explicit-optimization": (_multi_docking, {**_DOCKING, **_ASIF, **_MULTI}),
+    "multi-docking3d-joint-optimization": (
+        lambda p: _multi_docking(p, joint=True),
+        {**_DOCKING, **_ASIF, **_MULTI},
+    ),
     "inspection1v1": (_inspection, {**_INSPECTION, **_ASIF}),
     "lincs": (
         lambda p: LincsFilter(RTAParams.preset(p["preset"]), float(p["n"])),
