@@ -206,3 +206,32 @@ def test_rare_example_on_docking_tiny(docking_policy, tmp_path, monkeypatch, cap
     bad = _tiny("examples/rare_docking.toml", tmp_path, name="b", event="targets_reached < 1")
     assert evaluate.main(["rare", str(bad), "--policy", "P", "--out", "-"]) == 2
     assert "unknown metric 'targets_reached'" in capsys.readouterr().err
+
+
+def test_task_key_of_designs_and_configs_defaults_to_waypoint():
+    from jaxsat.rare.config import RareConfig
+    from jaxsat.sweep.design import SweepDesign
+    from jaxsat.sweep.tasks import TaskSweep
+
+    d = SweepDesign.from_dict({"name": "w", "task": "waypoint"})
+    assert d.fingerprint() == SweepDesign.from_dict({"name": "w"}).fingerprint()
+    with pytest.raises(ValueError, match="is a task sweep"):
+        SweepDesign.from_dict({"name": "w", "task": "docking"})
+    with pytest.raises(ValueError, match="task must be one of docking, multi-docking"):
+        TaskSweep({"name": "t", "task": "bogus"})
+    with pytest.raises(ValueError, match="DockingParams.f_c must be"):
+        TaskSweep({"name": "t", "task": "docking", "factors": {"f_c": [-1.0]}})
+    with pytest.raises(ValueError, match="unknown sweep factor 'r_c'"):
+        TaskSweep({"name": "t", "task": "docking", "factors": {"r_c": [1.0]}})
+    base = {"event": "success < 1", "method": "mc", "budget": 10, "task": "docking"}
+    base["perturb"] = {"start_speed": {"dist": "uniform", "min": 0.0, "max": 1.0}}
+    assert RareConfig.from_dict(base).task == "docking"
+    for change, msg in (
+        ({"method": "search"}, "method must be mc or ce"),
+        ({"scenario": "exp3"}, "'scenario' does not apply"),
+        ({"perturb": {"r_c": {"dist": "normal", "mean": 1.0, "sd": 1.0}}}, "unknown factor"),
+        ({"rta": "inspection1v1"}, "choose a 3D docking filter"),
+        ({"params": {"f_c": 0.0}}, "DockingParams.f_c"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            RareConfig.from_dict({**base, **change})

@@ -167,11 +167,16 @@ class SweepDesign:
     def from_dict(cls, d: dict, base_dir: str | Path = ".") -> SweepDesign:
         if not isinstance(d, dict):
             raise ValueError(f"sweep design must be a mapping, got {type(d).__name__}")
-        bad = set(d) - set(cls._KEYS) - {"factors"}
+        bad = set(d) - set(cls._KEYS) - {"factors", "task"}
         if bad:
             raise ValueError(
                 f"sweep design: unknown key(s) {sorted(bad)}; known: "
-                f"{', '.join(cls._KEYS + ('factors',))}"
+                f"{', '.join(cls._KEYS + ('factors', 'task'))}"
+            )
+        if d.get("task", "waypoint") != "waypoint":  # the scenario sweep is the waypoint task's
+            raise ValueError(
+                f"sweep design: task {d['task']!r} is a task sweep (jaxsat.sweep.tasks.TaskSweep,"
+                " docs/sweeps.md); this design class runs task = 'waypoint'"
             )
         name = d.get("name")
         if not isinstance(name, str) or not name.strip():
