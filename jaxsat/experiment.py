@@ -18,6 +18,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxsat.envs.episodes import check_policy_task
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.metrics import summarize as _summarize
 from jaxsat.plants.base import Plant
@@ -106,8 +107,10 @@ def make_filter(scenario: Scenario, preset: str | None = None, plant=None, **par
 def controller_for(policy, plant, config: Controller | None = None) -> Controller:
     """The controller constants to run `policy` with on `plant`: `config`, or (None) the
     policy's own f_c and observation scale (a ``LoadedPolicy`` records them; else the
-    defaults). Refuses (ValueError) a policy trained with another f_c, observation scale,
-    mass or control period than these and the plant's."""
+    defaults). Refuses (ValueError) a policy of another task than the waypoint task
+    (``jaxsat.envs.episodes.check_policy_task``) or trained with another f_c, observation
+    scale, mass or control period than these and the plant's."""
+    check_policy_task(policy, "waypoint")
 
     trained = getattr(policy, "controller", None)
     if config is None:

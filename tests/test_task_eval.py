@@ -235,3 +235,12 @@ def test_task_key_of_designs_and_configs_defaults_to_waypoint():
     ):
         with pytest.raises(ValueError, match=msg):
             RareConfig.from_dict({**base, **change})
+
+
+def test_waypoint_runners_refuse_a_docking_policy(docking_policy):
+    from jaxsat.experiment import controller_for, make_plant
+    from jaxsat.scenarios import experiment
+
+    sc = experiment("exp1", "cw")
+    with pytest.raises(ValueError, match="trained on task 'docking', not 'waypoint'"):
+        controller_for(docking_policy, make_plant(sc))
