@@ -155,12 +155,15 @@ def test_shipped_examples_are_valid():
     files = sorted((Path(__file__).parents[1] / "examples").glob("sweep_*.*"))
     assert files
     from jaxsat.sweep.inspection import InspectionSweep
+    from jaxsat.sweep.tasks import TaskSweep
     from jaxsat.validation import read_mapping_file
 
     for f in files:
         doc = read_mapping_file(f, "sweep design")
         if doc.get("task") == "inspection":  # an inspection sweep (docs/inspection.md)
             assert InspectionSweep(doc).points()
+        elif doc.get("task", "waypoint") != "waypoint":  # a task sweep (docs/sweeps.md)
+            assert TaskSweep(doc).points()
         else:
             assert plan(load_design(f))
 
