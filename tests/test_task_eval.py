@@ -133,6 +133,11 @@ def test_zoo_names_where_rta_is_taken():
     assert multi.filt.num_deputies == sc.n_agents
     joint = make_filter(sc, "multi-docking3d-joint-optimization", plant)
     assert joint.filt.num_deputies == sc.n_agents and joint.filt.cw.m == plant.mass
+    from jaxsat.envs.episodes import episode_filter
+
+    with pytest.raises(ValueError, match="takes an RTA zoo filter"):
+        episode_filter("default", "docking")
+    assert episode_filter("default", "waypoint").params.r_c == 50.0
     with pytest.raises(ValueError, match="stateful filter"):
         make_filter(sc, "docking3d-latched-switching", plant)
     assert isinstance(make_filter(sc, "default", plant), RTAFilter)  # presets: the paper's

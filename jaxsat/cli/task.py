@@ -103,8 +103,8 @@ def add_task_parser(sub) -> None:
         type=rta_value,
         default=None,
         metavar="R",
-        help="off (default), a preset of the paper's filter (pure, default, robust: the zoo's "
-        "lincs) or an RTA zoo filter name (docs/rta.md)",
+        help="off (default), an RTA zoo filter name (docs/rta.md) or, on the waypoint task, a "
+        "preset of the paper's filter (pure, default, robust: the zoo's lincs)",
     )
     no_cache(t)
     t.set_defaults(fn=cmd_task)

@@ -11,7 +11,7 @@ steps on u / f_c, exactly as a filter inside the env's closed loop (the env clip
 and applies thrust = f_c action). Stateless zoo filters go through ``ZooRTA`` (a non-finite
 state or action gives zero thrust); stateful ones (latched Simplex, delta-v budget) keep
 their state over the episode (``init`` at the reset). The paper's presets (pure, default,
-robust) are the zoo's "lincs" filter with that preset.
+robust) are the zoo's "lincs" filter with that preset, on the waypoint task only.
 
 Per-episode metrics (numpy (E,)): ``success`` (the env's per-step success metric reached
 before the end), ``return`` (summed reward, summed over agents), ``steps``, ``time_s``, each of
@@ -111,12 +111,18 @@ def check_policy_task(policy, task: str, env=None, name: str | None = None) -> N
 def episode_filter(rta: str | None, task: str, params: tuple = ()):
     """The zoo filter of a command's --rta value for a task (None for None / "off"): a zoo
     name built on the task's mass and mean motion (where the filter takes them; multi-deputy
-    filters with the task's deputy count), a preset (pure, default, robust) as "lincs"."""
+    filters with the task's deputy count), a preset (pure, default, robust) as "lincs" on the
+    waypoint task (refused on the others: the paper's filter keeps 50 m off the chief)."""
     if rta in (None, "off"):
         return None
     env = _env(task, params)
     p = env.params
     if rta in RTA_PRESET_NAMES:
+        if task != "waypoint":
+            raise ValueError(
+                f"--rta {rta}: the paper's filter keeps its r_c (50 m) off the chief, the "
+                f"waypoint task's geometry; task {task!r} takes an RTA zoo filter"
+            )
         return zoo.make("lincs", preset=rta, n=float(p.n))
     if not is_zoo_filter(rta):
         raise ValueError(f"unknown RTA filter {rta!r}")
