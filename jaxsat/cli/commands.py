@@ -6,6 +6,7 @@ import math
 import time
 from pathlib import Path
 
+from jaxsat.activity import doing
 from jaxsat.cli.common import (
     _argv_line,
     _folder,
@@ -230,7 +231,8 @@ def _scenario_plant(sc):
 
 def cmd_sweep(args) -> int:
     """The sweep's own CLI (it reports an interrupt itself: finished chunks are kept)."""
-    from jaxsat.cli.sweep import main as sweep_main
+    with doing("loading the sweep engine"):
+        from jaxsat.cli.sweep import main as sweep_main
 
     return sweep_main(args)
 
@@ -256,7 +258,8 @@ def add_ray_options(p) -> None:
 
 
 def cmd_rare(args) -> int:
-    from jaxsat.cli.rare import main as rare_main
+    with doing("loading the rare-event engine"):
+        from jaxsat.cli.rare import main as rare_main
 
     return rare_main(args)
 

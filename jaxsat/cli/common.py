@@ -9,6 +9,7 @@ import math
 import sys
 from pathlib import Path
 
+from jaxsat.activity import doing
 from jaxsat.cli.interrupt import leave_interrupted
 from jaxsat.cli.output import (
     new_run_folder,
@@ -259,7 +260,8 @@ def configure_jax(args=None) -> None:
 
     jax.config.update("jax_enable_x64", True)
     compile_cache.configure(enabled=not getattr(args, "no_cache", False))
-    quiet_brax_import()
+    with doing("importing brax"):  # seconds, more under load
+        quiet_brax_import()
 
 
 def write_run_results(out: Path, root, args, results: dict, tables: str, t_start: float) -> int:

@@ -56,6 +56,7 @@ from jaxsat.cli.common import (
     write_run_results,
 )
 from jaxsat.cli.compare import cmd_compare, multi_policy
+from jaxsat.cli.heartbeat import Heartbeat
 from jaxsat.cli.inspection import add_inspection_parser
 from jaxsat.cli.output import (
     check_file_target,
@@ -385,8 +386,9 @@ def main(argv=None) -> int:
             # sweep: Python's KeyboardInterrupt (its CLI keeps finished chunks and says so)
             handler = signal.default_int_handler if args.fn is cmd_sweep else _exit_on_sigint
             previous = signal.signal(signal.SIGINT, handler)
-        configure_jax(args)
-        return args.fn(args)
+        with Heartbeat():  # a status line while an import, a compile or a first call blocks
+            configure_jax(args)
+            return args.fn(args)
     except (ValueError, OSError) as e:  # bad input; an output that cannot be written
         print(f"evaluate.py: error: {_one_line(e)}", file=sys.stderr)
         return 2

@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxsat.activity import doing
 from jaxsat.bounds import check_sweep_bounds
 from jaxsat.experiment import METRICS
 from jaxsat.identity import DEFAULT_POLICY_NAME
@@ -113,7 +114,8 @@ def main(args) -> int:
         print(summary_line(m, table.column(m).to_numpy().astype(float)))
     # the table is complete: nothing that goes wrong while drawing changes the exit status
     try:
-        fig = summary_figure(table, design, out.with_name(out.stem + "_summary.png"))
+        with doing("drawing the summary figure"):
+            fig = summary_figure(table, design, out.with_name(out.stem + "_summary.png"))
     except Exception as e:  # noqa: BLE001 - any drawing failure is reported, never fatal
         reason = " ".join(f"{type(e).__name__}: {e}".split())
         print(f"evaluate.py: warning: summary figure not written: {reason}", file=sys.stderr)

@@ -30,6 +30,8 @@ import time
 from pathlib import Path
 
 from jaxsat import compile_cache  # imports no jax
+from jaxsat.activity import doing
+from jaxsat.cli.heartbeat import Heartbeat
 from jaxsat.cli.output import export_dir_error
 from jaxsat.cli.parser import OneLineParser
 from jaxsat.cli.train_safe import add_safe_args, safe_arg_error, safe_overrides
@@ -312,7 +314,8 @@ def main(argv=None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGINT, exit_on_sigint)
     try:
-        return _main(argv)
+        with Heartbeat():  # a status line while a compile or a training segment blocks
+            return _main(argv)
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
@@ -340,13 +343,14 @@ def _main(argv=None) -> int:
     from jaxsat._compat import quiet_brax_import
 
     compile_cache.configure(enabled=not args.no_cache)
-    quiet_brax_import()
-    if plan.config.needs_x64:  # the RTA filter and the J2 plant under the lab
-        import jax
+    with doing("importing jax and brax"):
+        quiet_brax_import()
+        if plan.config.needs_x64:  # the RTA filter and the J2 plant under the lab
+            import jax
 
-        jax.config.update("jax_enable_x64", True)
-    from jaxsat.envs import WaypointParams
-    from jaxsat.training.ppo import train_ppo
+            jax.config.update("jax_enable_x64", True)
+        from jaxsat.envs import WaypointParams
+        from jaxsat.training.ppo import train_ppo
 
     try:
         env_params = WaypointParams(**plan.env_overrides)

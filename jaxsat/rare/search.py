@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxsat.activity import doing
 from jaxsat.experiment import METRICS, controller_for
 from jaxsat.loop import ClosedLoop, as_policy
 from jaxsat.sweep.plan import plan
@@ -192,8 +193,10 @@ def gradient_search(cfg, policy, lo, hi, *, restarts: int, steps: int, log=None)
     trace = []
     nonfinite = 0
     for k in range(steps):
-        _, mets, g = _grad_step(spec, args, jnp.asarray(u))
-        metric, g = np.asarray(mets, np.float64)[:, mi], np.asarray(g, np.float64)
+        what = f"search step {k + 1}/{steps}" + ("" if k else ": compiling the gradient program")
+        with doing(what):
+            _, mets, g = _grad_step(spec, args, jnp.asarray(u))
+            metric, g = np.asarray(mets, np.float64)[:, mi], np.asarray(g, np.float64)
         bad = ~np.all(np.isfinite(g), axis=1)
         nonfinite += int(bad.sum())
         g = np.where(bad[:, None], 0.0, g)

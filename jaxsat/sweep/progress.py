@@ -5,10 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-
-def _fmt_s(s: float) -> str:
-    s = int(round(s))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+from jaxsat.activity import fmt_duration as _fmt_s
 
 
 class Progress:

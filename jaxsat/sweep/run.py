@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat.activity import doing
 from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
 from jaxsat.experiment import METRICS, controller_for
 from jaxsat.identity import policy_ref
@@ -73,10 +75,25 @@ class LocalExecutor:
     def map(self, jobs):
 
         put = (lambda a: shard_batch(a, self.mesh)) if self.mesh.size > 1 else jnp.asarray
-        for job in jobs:
+        seen = set()
+        jobs = iter(jobs)
+        while True:
+            with doing("preparing the next chunk's inputs"):  # its first call compiles
+                job = next(jobs, None)
+            if job is None:
+                return
             spec, driver, const = job.shared
-            res = _chunk_program(spec, driver, const, put(job.keys), [put(a) for a in job.batched])
-            yield job, to_host(res)
+            first = job.group not in seen  # its first call compiles (or loads) the program
+            seen.add(job.group)
+            what = (
+                f"program {job.group + 1}: compiling, then its first chunk ({len(job.ids):,} runs)"
+            )
+            with doing(what) if first else contextlib.nullcontext():
+                res = _chunk_program(
+                    spec, driver, const, put(job.keys), [put(a) for a in job.batched]
+                )
+                res = to_host(res)
+            yield job, res
 
 
 def _jobs(design, groups, policy, config, *, chunk_runs, done, devices, mesh):

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxsat import activity
 from jaxsat._compat import quiet_brax_import
 from jaxsat.policy import (
     ControllerConstants,
@@ -342,7 +343,8 @@ def load_policy(path=None, *, log=None) -> LoadedPolicy:
     if not path.is_dir():
         raise CheckpointError(f"policy {path} is a file; give an exported policy folder")
     if not (path / EXPORT_META).is_file():
-        return policy_from_checkpoint(path, log)
+        with activity.doing(f"loading the policy in {path}"):
+            return policy_from_checkpoint(path, log)
     meta = read_export_meta(path)
     if meta.get("format") != EXPORT_FORMAT:
         raise CheckpointError(f"{path}: unknown policy format {meta.get('format')!r}")
@@ -357,4 +359,5 @@ def load_policy(path=None, *, log=None) -> LoadedPolicy:
     except (ValueError, TypeError) as e:
         msg = str(e) if str(path) in str(e) else f"policy {path}: policy.json: {e}"
         raise CheckpointError(msg) from None
-    return policy_from_arrays(arrays, meta["network"], controller, meta)
+    with activity.doing(f"loading policy {path.name}"):  # its first use imports the network
+        return policy_from_arrays(arrays, meta["network"], controller, meta)

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxsat import activity
 from jaxsat.constants import RTA_SETTINGS
 from jaxsat.experiment import controller_for
 from jaxsat.identity import check_same_policy, policy_ref
@@ -301,6 +302,17 @@ def train_hl(
         return _train_hl(cfg, Path(run_dir), ll_policy, ll_policy_name, seed, resume, mesh, log)
 
 
+def _iteration_activity(it: int, start: int, iterations: int, history: list):
+    """(what, seconds left) of iteration `it` (``jaxsat.activity``): the first of a call
+    compiles the programs; the time left is known once an iteration after it has run (the
+    mean rollout + update time of those, times the iterations left)."""
+    if it == start:
+        return f"iteration {it + 1}/{iterations}: compiling the rollout and update programs", None
+    steady = [h["rollout_s"] + h["update_s"] for h in history[start + 1 :]]
+    left = (iterations - it) * sum(steady) / len(steady) if steady else None
+    return f"iteration {it + 1}/{iterations}", left
+
+
 def _train_hl(cfg, run_dir: Path, ll_policy, ll_policy_name, seed, resume, mesh, log) -> dict:
 
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -355,13 +367,14 @@ def _train_hl(cfg, run_dir: Path, ll_policy, ll_policy_name, seed, resume, mesh,
         if mesh is not None:
             keys = shard_batch(pad_batch(np.asarray(keys), E), mesh)
         t0 = time.perf_counter()
-        summ, rec = rollout(net, keys)
-        summ = jax.tree.map(np.asarray, summ)
-        t1 = time.perf_counter()
-        flat = compact(host(targets(rec)), size, rng)
-        net, opt_state, stats = host(update(net, opt_state, flat, k_upd))
-        stats = {k: float(v) for k, v in stats.items()}
-        t2 = time.perf_counter()
+        with activity.doing(*_iteration_activity(it, start, cfg.iterations, history)):
+            summ, rec = rollout(net, keys)
+            summ = jax.tree.map(np.asarray, summ)
+            t1 = time.perf_counter()
+            flat = compact(host(targets(rec)), size, rng)
+            net, opt_state, stats = host(update(net, opt_state, flat, k_upd))
+            stats = {k: float(v) for k, v in stats.items()}
+            t2 = time.perf_counter()
         ticks = float(summ["ticks"][: cfg.episodes].sum())
         A = params.n_agents
         h = {

@@ -11,6 +11,7 @@ set ``XLA_FLAGS``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -19,6 +20,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from jaxsat import activity
 from jaxsat._compat import patch_brax_ppo, quiet_brax_import
 from jaxsat.envs import wrap_for_training
 from jaxsat.training import checkpoints as ck
@@ -109,6 +111,7 @@ class _Progress:
         self.last_metrics: dict = {}
         self._rate_t: float | None = None  # wall clock and step of the first trained eval
         self._rate_step = run.start_step
+        self._act, self._left = None, None  # the activity under way, the run's seconds left
 
     def elapsed(self) -> float:
         """Wall time of the whole run so far (earlier segments included), s."""
@@ -123,7 +126,33 @@ class _Progress:
             self._rate_t, self._rate_step = now, gstep
         return (self.total - gstep) / rate if rate == rate and rate > 0 else None
 
+    @contextlib.contextmanager
+    def blocking(self):
+        """The training call as activities (``jaxsat.activity``): the first eval with its
+        compile, then each stretch to the next eval (the first compiles the training program),
+        with the run's time left once known."""
+        self._act = activity.begin("compiling the evaluation program, then the first eval")
+        try:
+            yield
+        finally:
+            activity.end(self._act)
+
     def __call__(self, step, metrics):
+        activity.end(self._act)
+        self._left = None
+        try:
+            self._record(step, metrics)
+        finally:
+            gstep = self.run.start_step + int(step)
+            nxt = min(gstep + self.run.config.eval_interval, self.total)
+            what = "training" if step else "compiling the training program, then training"
+            self._act = None
+            if gstep < self.total:
+                self._act = activity.begin(
+                    f"{what} to the next eval (step {nxt:,} of {self.total:,})", self._left
+                )
+
+    def _record(self, step, metrics):
         if step == 0 and self.run.resumed:
             return  # the checkpoint's policy, already logged by the previous segment
         step = int(step)
@@ -131,7 +160,7 @@ class _Progress:
         now = time.time()
         elapsed = self.elapsed()
         m = _float_metrics(metrics)
-        eta = self._eta(step, gstep, now)
+        eta = self._left = self._eta(step, gstep, now)
         rec = {
             "step": gstep,
             "wall_s": round(elapsed, 3),
@@ -278,7 +307,7 @@ def _train(run: Run, log) -> TrainResult:
         f"{jax.local_device_count()} device(s), eval every {config.eval_interval:,} steps, "
         f"seed {run.seed}, run dir {run.run_dir}"
     )
-    with patch_brax_ppo():
+    with patch_brax_ppo(), progress.blocking():
         _, params, _ = ppo.train(
             environment=env,
             eval_env=eval_env,
