@@ -445,3 +445,22 @@ def test_interrupted_sweep_exits_130_saying_how_to_resume(evaluate, tmp_path):
     assert rc == 130
     (line,) = _cli_lines(err)
     assert "interrupted" in line and "resume" in line
+
+
+def test_docs_reading_snippet_runs_on_a_real_table(tmp_path, monkeypatch, capsys, conc):
+    """docs/sweeps.md's Python block that reads a sweep table, as written, on a real CSV
+    table at the path it names (``results/small.csv``): the CONC design (its program is
+    compiled already), written by the CSV store."""
+    import re
+
+    doc = (Path(__file__).parents[1] / "docs" / "sweeps.md").read_text()
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", doc, re.S) if "read_results" in b]
+    f = tmp_path / "conc.toml"
+    f.write_text(CONC_TOML.format(r=4))
+    (tmp_path / "results").mkdir()
+    t = run_sweep(load_design(f), pd_policy, tmp_path / "results" / "small.csv", progress=False)
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    exec(compile(block, "docs/sweeps.md", "exec"), {})
+    mean = np.mean(t.column("time_s").to_numpy())
+    assert capsys.readouterr().out.splitlines() == [f"cw: 4 runs, mean time {mean:.1f} s"]
