@@ -109,7 +109,25 @@ def test_default_folders_and_latest_link(files, tmp_path, monkeypatch, capsys):
     assert not (runs[1] / "figures").exists()
     out = capsys.readouterr().out
     assert "n/a" in out  # one agent: the agent-agent separation does not apply
-    assert "results/latest points at it" in out
+    # every path of the "wrote" line relative to the working directory (all lie under it)
+    wrote = [ln for ln in out.splitlines() if ln.startswith("wrote ")]
+    assert wrote == [
+        f"wrote results/{runs[0].name}/: results.json, results.csv, tables.txt, manifest.json, "
+        "figures/one.png; results/latest points at it",
+        f"wrote results/{runs[1].name}/: results.json, results.csv, tables.txt, manifest.json; "
+        "results/latest points at it",
+    ]
+
+
+def test_wrote_line_paths_relative_under_the_cwd_else_absolute(files, tmp_path, monkeypatch):
+    from jaxsat.cli.output import shown, shown_in
+
+    monkeypatch.chdir(tmp_path / ".")
+    (tmp_path / "res").mkdir()
+    assert shown("res/x.json") == shown(tmp_path / "res" / "x.json") == "res/x.json"
+    assert shown(files / "one.toml") == str(files / "one.toml")  # elsewhere: absolute
+    assert shown_in(tmp_path / "res" / "figures" / "a.png", "res") == "figures/a.png"
+    assert shown_in(files / "a.png", "res") == str(files / "a.png")
 
 
 def test_overwrite_clears_the_old_runs_files(tmp_path):

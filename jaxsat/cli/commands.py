@@ -21,6 +21,8 @@ from jaxsat.cli.common import (
 from jaxsat.cli.output import (
     check_file_target,
     make_manifest,
+    shown,
+    shown_in,
     update_latest,
     write_manifest,
 )
@@ -211,11 +213,11 @@ def cmd_scenario(args) -> int:
             )
     if args.json:
         _write_json(args.json, res)
-    print(
-        f"wrote {out}/: {', '.join(written)}"
-        + "".join(f", {f}" for f in figs)
-        + (f", and {args.json}" if args.json else "")
-        + (f"; {root / 'latest'} points at it" if root is not None else "")
+    print(  # paths relative to the working directory when under it, else absolute
+        f"wrote {shown(out)}/: {', '.join(written)}"
+        + "".join(f", {shown_in(f, out)}" for f in figs)
+        + (f", and {shown(args.json)}" if args.json else "")
+        + (f"; {shown(root / 'latest')} points at it" if root is not None else "")
     )
     return _nonfinite_exit({sc.name: res})
 

@@ -14,6 +14,7 @@ from jaxsat.cli.interrupt import leave_interrupted
 from jaxsat.cli.output import (
     new_run_folder,
     prepare_out,
+    shown,
 )
 from jaxsat.plants.registry import PLANT_NAMES  # the one registry of plant presets
 from jaxsat.validation import jsonable
@@ -276,10 +277,10 @@ def write_run_results(out: Path, root, args, results: dict, tables: str, t_start
     if args.json:
         _write_json(args.json, results)
     print(
-        f"\nwrote {out}/: results.json, results.csv, tables.txt, manifest.json"
+        f"\nwrote {shown(out)}/: results.json, results.csv, tables.txt, manifest.json"
         + ("" if args.no_figures else ", figures/*.png")
-        + (f" (and {args.json})" if args.json else "")
-        + (f"; {root / 'latest'} points at it" if root is not None else "")
+        + (f" (and {shown(args.json)})" if args.json else "")
+        + (f"; {shown(root / 'latest')} points at it" if root is not None else "")
         + f" in {time.perf_counter() - t_start:.0f} s"
     )
     return _nonfinite_exit(results)

@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 
 __all__ = [
+    "shown",
+    "shown_in",
     "RESULT_FILES",
     "OutputError",
     "check_file_target",
@@ -262,3 +264,21 @@ def command_line(prog: str, argv: list[str]) -> str:
     import shlex
 
     return shlex.join([prog, *argv]) if argv is not None else shlex.join(sys.argv)
+
+
+def shown(path: str | Path) -> str:
+    """A path as the commands print it: relative to the working directory when it lies
+    under it, else absolute (symlinks kept as named)."""
+    p = Path(os.path.abspath(path))
+    try:
+        return str(p.relative_to(os.path.abspath(os.getcwd())))
+    except ValueError:
+        return str(p)
+
+
+def shown_in(path: str | Path, folder: str | Path) -> str:
+    """A file of `folder` by its path there (after "wrote <folder>/: "), any other as shown."""
+    try:
+        return str(Path(os.path.abspath(path)).relative_to(os.path.abspath(folder)))
+    except ValueError:
+        return shown(path)
