@@ -1,5 +1,6 @@
 """Progress while a command blocks: the heartbeat (jaxsat.cli.heartbeat) shows the activity
-under way (jaxsat.activity) within 2 s and refreshes it, here against fake slow compiles."""
+under way (jaxsat.activity) on a terminal within 2 s and refreshes it, here against fake slow
+compiles (a stream that says it is a terminal and records when each write came)."""
 
 from __future__ import annotations
 
@@ -56,21 +57,18 @@ def test_terminal_line_within_2s_refreshed_and_erased():
     assert s.writes[-1][0] <= t1  # then silence
 
 
-def test_pipe_lines_spaced_out_with_eta_once_known():
-    s = Stream(tty=False)
-    with Heartbeat(s):
-        t0 = time.monotonic()
+def test_eta_once_known_and_nothing_into_a_pipe():
+    s, pipe = Stream(tty=True), Stream(tty=False)
+    with Heartbeat(s), Heartbeat(pipe):
         with activity.doing("training to step 10", left_s=100.0):
-            time.sleep(3.0)
+            time.sleep(1.2)
     lines = s.about("training to step 10 ... ")
-    assert lines[0][0] - t0 <= 2.0
-    assert all(x.endswith("\n") and "\r" not in x for _, x in lines)
-    assert 2 <= len(lines) <= 3  # 0.5 s, 2.5 s: spaced out, not one per second
-    assert ", ETA 1m" in lines[0][1]  # the job's time left, counting down from 100 s
+    assert lines and ", ETA 1m" in lines[0][1]  # the job's time left, from 100 s down
+    assert pipe.writes == []  # a log or a captured stderr gets only the command's own lines
 
 
 def test_quick_activity_shows_nothing_and_nested_one_shows_the_inner():
-    s = Stream(tty=False)
+    s = Stream(tty=True)
     with Heartbeat(s):
         with activity.doing("outer"):
             with activity.doing("inner: a first call"):
@@ -129,7 +127,7 @@ def test_sweep_says_it_compiles_within_2s(evaluate, tmp_path, monkeypatch):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
         rc = evaluate.main(["sweep", str(f), "--out", str(tmp_path / "hb.parquet")])
     assert rc == 0
-    lines = err.about("program 1: compiling, then its first chunk (2 runs) ... ")
+    lines = err.about("first chunk (2 runs) ... ")  # "compiling, then" unless compiled here
     assert lines and lines[0][0] - slow["t0"] <= 2.0
     times = [t0] + [t for t, _ in err.writes if t <= slow["t1"]] + [slow["t1"]]
     assert max(_gaps(times)) <= 2.5

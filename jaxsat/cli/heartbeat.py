@@ -1,11 +1,11 @@
-"""The commands' heartbeat: while code blocks in an activity (``jaxsat.activity``: a compile,
-a program's first call, a training segment), one status line on stderr says what it is doing,
-for how long so far and, once known, the ETA.
+"""The commands' heartbeat: while code blocks in an activity (``jaxsat.activity``: the imports,
+a compile, a program's first call, a training segment), one status line on a terminal's stderr
+says what it is doing, for how long so far and, once known, the ETA.
 
-On a terminal the line is rewritten in place every ``interval`` seconds and erased when the
-activity ends; into a file or a pipe it is a line each time, spaced out (2 s, 4 s, 8 s ... up
-to every 30 s) so a log stays short. An activity that ends within ``delay`` seconds shows
-nothing.
+The line is rewritten in place every ``interval`` seconds and erased when the activity ends,
+so what stays on the screen is the command's own output; an activity that ends within
+``delay`` seconds shows nothing. Into a file or a pipe nothing is written (logs and the one
+error line of a refused input stay as they are).
 """
 
 from __future__ import annotations
@@ -29,28 +29,32 @@ def status_line(act: activity.Activity) -> str:
 
 
 class Heartbeat:
-    """Context manager: a thread that shows the current activity (see the module doc)."""
+    """Context manager: on a terminal, a thread that shows the current activity (see the
+    module doc); on any other stream, nothing."""
 
-    def __init__(self, stream=None, *, interval: float = 1.0, delay: float = 0.5, cap=30.0):
+    def __init__(self, stream=None, *, interval: float = 1.0, delay: float = 0.5):
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.interval, self.delay, self.cap = interval, delay, cap
+        self.interval, self.delay = interval, delay
         self._cv = threading.Condition()
         self._stopped = False
         self._act = None  # the activity the next line is about
         self._shown = None  # on a terminal: the activity whose line is on screen
         self._due = 0.0  # time.monotonic() of the next line
-        self._lines = 0  # lines written for self._act
         self._thread = None
         self._unwatch = None
 
     def __enter__(self):
+        if not self.tty:
+            return self
         self._unwatch = activity.watch(self._event)
         self._thread = threading.Thread(target=self._run, name="jaxsat-heartbeat", daemon=True)
         self._thread.start()
         return self
 
     def __exit__(self, *exc):
+        if self._thread is None:
+            return False
         with self._cv:
             self._stopped = True
             self._clear()
@@ -65,11 +69,6 @@ class Heartbeat:
                 self._clear()
             self._cv.notify()
 
-    def _gap(self) -> float:
-        if self.tty:
-            return self.interval
-        return min(self.cap, 2.0 * 2.0 ** (self._lines - 1))
-
     def _run(self) -> None:
         with self._cv:
             while not self._stopped:
@@ -78,22 +77,17 @@ class Heartbeat:
                     self._cv.wait()
                     continue
                 if act is not self._act:
-                    self._act, self._lines = act, 0
+                    self._act = act
                     self._due = act.t0 + self.delay
                 now = time.monotonic()
                 if now >= self._due:
                     self._write(act)
-                    self._lines += 1
-                    self._due = now + self._gap()
+                    self._due = now + self.interval
                 self._cv.wait(timeout=max(0.01, self._due - time.monotonic()))
 
     def _write(self, act: activity.Activity) -> None:
-        line = status_line(act)
-        if self.tty:
-            width = shutil.get_terminal_size((100, 24)).columns - 1
-            text, self._shown = "\r" + line[:width] + "\x1b[K", act
-        else:
-            text = line + "\n"
+        width = shutil.get_terminal_size((100, 24)).columns - 1
+        text, self._shown = "\r" + status_line(act)[:width] + "\x1b[K", act
         try:
             self.stream.write(text)
             self.stream.flush()

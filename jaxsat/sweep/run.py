@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -62,6 +63,18 @@ class Job:
     batched: list
 
 
+#: What the chunk program has been called with in this process (``_signature``): a first
+#: chunk of another compiles the program (or loads it from the compile cache); only said.
+_CALLED: set = set()
+
+
+def _signature(job) -> tuple:
+    """The chunk program's static argument and the shapes and dtypes of its inputs."""
+    spec, driver, const = job.shared
+    leaves, tree = jax.tree.flatten((driver, const, job.keys, job.batched))
+    return spec, tree, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+
+
 class LocalExecutor:
     """Computes the jobs in order in this process, the blocks split over `mesh`'s devices."""
 
@@ -83,11 +96,13 @@ class LocalExecutor:
             if job is None:
                 return
             spec, driver, const = job.shared
-            first = job.group not in seen  # its first call compiles (or loads) the program
+            first = job.group not in seen
             seen.add(job.group)
-            what = (
-                f"program {job.group + 1}: compiling, then its first chunk ({len(job.ids):,} runs)"
-            )
+            what = f"program {job.group + 1}: first chunk ({len(job.ids):,} runs)"
+            if first and (sig := _signature(job)) not in _CALLED:  # compiles (or loads) it
+                _CALLED.add(sig)
+                what = f"program {job.group + 1}: compiling, then its first chunk"
+                what += f" ({len(job.ids):,} runs)"
             with doing(what) if first else contextlib.nullcontext():
                 res = _chunk_program(
                     spec, driver, const, put(job.keys), [put(a) for a in job.batched]
