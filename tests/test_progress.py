@@ -131,3 +131,49 @@ def test_sweep_says_it_compiles_within_2s(evaluate, tmp_path, monkeypatch):
     assert lines and lines[0][0] - slow["t0"] <= 2.0
     times = [t0] + [t for t, _ in err.writes if t <= slow["t1"]] + [slow["t1"]]
     assert max(_gaps(times)) <= 2.5
+
+
+def test_training_segments_as_activities(tmp_path):
+    """train_ppo's progress_fn: the first eval's compile, then the training compile, then each
+    stretch to the next eval, with the run's time left once two trained evals are in."""
+    import types
+
+    from jaxsat.training.ppo import _Progress
+
+    run = types.SimpleNamespace(
+        start_step=0,
+        resumed=False,
+        prior_wall_s=0.0,
+        metrics_path=tmp_path / "metrics.jsonl",
+        config=types.SimpleNamespace(eval_interval=100),
+    )
+    p = _Progress(run, 300, log=lambda s: None)
+    seen = []
+    with p.blocking():
+        seen.append(activity.current())
+        for step in (0, 100, 200, 300):
+            p(step, {"training/sps": 1.0, "eval/episode_success": 0.5})
+            seen.append(activity.current())
+    assert activity.current() is None
+    what = [a.what if a else None for a in seen]
+    assert what == [
+        "compiling the evaluation program, then the first eval",
+        "compiling the training program, then training to the next eval (step 100 of 300)",
+        "training to the next eval (step 200 of 300)",
+        "training to the next eval (step 300 of 300)",
+        None,
+    ]
+    assert [a.left_s is None for a in seen[:3]] == [True, True, True]
+    assert seen[3].left_s is not None and seen[3].left_s >= 0  # the rate known from eval 2
+
+
+def test_hl_iterations_eta_from_the_iterations_after_the_first():
+    from jaxsat.training.hl_ppo import _iteration_activity
+
+    h = [{"rollout_s": 30.0, "update_s": 10.0}, {"rollout_s": 2.0, "update_s": 1.0}]
+    assert _iteration_activity(0, 0, 10, []) == (
+        "iteration 1/10: compiling the rollout and update programs",
+        None,
+    )
+    assert _iteration_activity(1, 0, 10, h[:1]) == ("iteration 2/10", None)  # only the compile
+    assert _iteration_activity(2, 0, 10, h) == ("iteration 3/10", 8 * 3.0)
