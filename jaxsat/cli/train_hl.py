@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from jaxsat.activity import doing
+
 __all__ = ["main", "build_parser"]
 
 
@@ -236,15 +238,16 @@ def main(argv=None) -> int:
     ll, ll_name = _ll_policy(p, args, saved)
     t0 = time.time()
     try:
-        res = train_hl(
-            cfg,
-            run_dir,
-            ll_policy=ll,
-            ll_policy_name=ll_name,
-            seed=seed,
-            resume=args.resume is not None,
-            mesh=batch_mesh(),
-        )
+        with doing("HL training: set-up and checkpoints"):  # iterations say their own
+            res = train_hl(
+                cfg,
+                run_dir,
+                ll_policy=ll,
+                ll_policy_name=ll_name,
+                seed=seed,
+                resume=args.resume is not None,
+                mesh=batch_mesh(),
+            )
     except (ValueError, OSError) as e:  # a resume under another LL policy, a disk error
         print(f"train.py hl: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 2
