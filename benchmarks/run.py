@@ -4,19 +4,39 @@
     python benchmarks/run.py --peers         # + safe-autonomy-sims and run-time-assurance
     python benchmarks/run.py --quick         # smaller sizes, no training row
 
-Rows (medians of --repeats timed runs after a warm-up/compile run, unless said otherwise):
-- env steps/s: WaypointEnv, jit(scan(vmap(step))) with fresh auto-reset, uniform random
-  actions (as the peer's) and a 64x64 MLP policy, N envs split over every device
+Rows, each a median of --repeats timed runs after a warm-up (compile) run. A rate is per
+second of wall time unless it says per CPU-second (time.process_time: every thread of the
+process, so it does not depend on how many cores the run got); the two per CPU-second rows
+are the README's numbers table's quantities under the same names:
+- WaypointEnv steps per second: jit(scan(vmap(step))) with fresh auto-reset, uniform random
+  actions or a 64x64 MLP choosing them, N envs split over every device
   (benchmarks/env_throughput.py, in a fresh process with x64 off as training runs);
-- RTA filter solves/s: RTAFilter on random two-deputy states (each solve: both QP passes of one
-  deputy), float64, jit(vmap);
-- SIM (J2) and CPS plant agent-seconds/s: 1 s control periods of N single-agent runs from
-  distinct random starts under a bounded feedback law (as benchmarks/cps_throughput.py, whose
-  runs all share one start: deterministic identical runs that vmap computes only once);
-- training env steps/s: brax PPO `train.py --preset paper` steady-state steps/s, fresh process
-  (benchmarks/train_throughput.py; skipped by --quick or --no-training);
-- sweep scenario runs/min: an Exp-3-style sweep (SIM plant, RTA on, timing jitter, r_c and
-  waypoint-scale factors) in process: cold (compile included) and warm.
+- docking env steps per CPU-second: make("docking"), random actions, as
+  benchmarks/docking_throughput.py; peer: safe-autonomy-sims Docking-v0, one env;
+- RTA filter (RTAFilter) deputy solves per second: the paper's filter on random two-deputy
+  states (a solve: both QP passes of one deputy), float64, jit(vmap);
+- RTA zoo explicit ASIF calls per CPU-second: docking3d-explicit-optimization on a batch of
+  states, as benchmarks/rta_zoo_throughput.py; peer: run-time-assurance's
+  Docking3dExplicitOptimizationRTA.filter_control, one state per call;
+- SIM (J2) and CPS plant agent-seconds simulated per second: 1 s control periods of N
+  single-agent runs from distinct random starts under a bounded feedback law;
+- training env steps per second, steady: brax PPO `train.py --preset paper` in a fresh
+  process (benchmarks/train_throughput.py; left out by --quick or --no-training);
+- sweep runs per minute: an Exp-3-style sweep (SIM plant, RTA on, timing jitter, r_c and
+  waypoint-scale factors) in process, with its compile and compiled.
+
+The header gives the versions, the CPU (lscpu model name), its cores, the 1-minute load
+average at the start and at the end, the date and each section's time. Only columns with
+data are printed: the peer columns with --peers.
+
+Expected duration, from a cold compile cache (Dec 18 2026, AMD EPYC, 2 cores shared with
+other jobs; the times grow with the load, and a warm cache shortens every compile):
+  default: env 105 s, rta 99 s, plants 121 s, training 481 s, sweep 657 s: 1465 s in all
+           (load average 11.7 at the start, 19.9 at the end)
+  --quick: env 100 s, rta 73 s, plants 101 s, sweep 275 s: 549 s in all (load average 8.8
+           at the start, 14.1 at the end)
+  --peers: adds, per peer, --repeats windows of --peer-seconds after 5 warm-up calls, a
+           fresh process, and a one-time install (not timed here: no peer installed)
 
 --peers installs each peer into its own virtual environment under .benchvenvs/ (once; reused
 after) and times it with benchmarks/peer_bench.py in a subprocess, in the same run:
@@ -35,6 +55,7 @@ import argparse
 import glob
 import json
 import os
+import platform
 import shutil
 import statistics
 import subprocess
@@ -44,6 +65,8 @@ import time
 from pathlib import Path
 
 from jaxsat import compile_cache  # noqa: E402  (imports no jax)
+from jaxsat.activity import doing
+from jaxsat.cli.heartbeat import Heartbeat
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -133,6 +156,22 @@ def bench_rta(n: int, repeats: int) -> float:
 
     go(0)
     return n * A / statistics.median([go(r + 1) for r in range(repeats)])
+
+
+def bench_docking(n: int, steps: int, repeats: int) -> float:
+    """Docking env steps per CPU-second of n envs, random actions (docking_throughput.py)."""
+    from docking_throughput import batched_runner, timed
+
+    _, cpu, _ = timed(batched_runner(n, steps), repeats)
+    return n * steps / cpu
+
+
+def bench_zoo(n: int, repeats: int) -> float:
+    """RTA zoo docking3d-explicit-optimization calls per CPU-second, batch n
+    (rta_zoo_throughput.py)."""
+    from rta_zoo_throughput import jaxsat_rate
+
+    return jaxsat_rate("docking3d-explicit-optimization", n, max(repeats, 5), 0)
 
 
 def bench_plant(kind: str, n: int, steps: int, repeats: int) -> float:
@@ -274,120 +313,274 @@ def _fmt(x, unit=""):
     return f"{x:,.0f}{unit}" if x >= 100 else f"{x:,.3g}{unit}"
 
 
-def main(argv=None) -> int:
+def _cpu_model() -> str:
+    """lscpu's model name (platform.processor() without lscpu)."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    except OSError:
+        out = ""
+    for line in out.splitlines():
+        if line.startswith("Model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown CPU"
+
+
+def _load1() -> float:
+    """The 1-minute load average (uptime's first figure)."""
+    return os.getloadavg()[0]
+
+
+def render_table(head: dict, rows: list[dict]) -> str:
+    """The printed table (Markdown): a header line (versions, CPU, cores, load at the start
+    and the end, time per section), then one row per measured quantity.
+
+    head: jaxsat, jax, devices, cpu, cores, load_start, load_end, date, repeats, sections
+    ({section: seconds}), total_s, skipped (list of words). rows: quantity (name and unit in
+    words), value (None: not measured, left out), setting, and peer (None, or a dict with
+    status, and tool / what / rate when status is "ok"). The peer columns appear only when
+    some row has a peer."""
+    sections = ", ".join(f"{k} {v:.0f} s" for k, v in head["sections"].items())
+    lines = [
+        f"jaxsat {head['jaxsat']}, jax {head['jax']}; {head['cpu']}, {head['cores']} cores "
+        f"({head['devices']}); load average (1 min) {head['load_start']:.1f} at the start, "
+        f"{head['load_end']:.1f} at the end; {head['date']}; median of {head['repeats']} "
+        f"timed runs after a warm-up; {head['total_s']:.0f} s in all ({sections})"
+    ]
+    if head.get("skipped"):
+        lines.append(f"not measured: {'; '.join(head['skipped'])}")
+    lines.append("")
+    rows = [r for r in rows if r["value"] is not None or r.get("error")]
+    peers = any(r.get("peer") is not None for r in rows)
+    cols = ["quantity", "jaxsat", "setting"]
+    if peers:
+        cols += ["peer tool", "peer rate", "jaxsat / peer"]
+    lines.append("| " + " | ".join(cols) + " |")
+    lines.append("|" + "---|" * len(cols))
+    for r in rows:
+        val = f"failed: {r['error']}" if r["value"] is None else _fmt(r["value"])
+        cells = [r["quantity"], val, r["setting"]]
+        if peers:
+            p = r.get("peer")
+            if p is None:
+                cells += ["", "", ""]
+            elif p.get("status") != "ok":
+                cells += [p["status"], "", ""]
+            else:
+                ratio = f"{r['value'] / p['rate']:,.0f}x" if r["value"] else ""
+                cells += [
+                    f"{p['tool']} ({p['what']}, Python {p['python']})",
+                    _fmt(p["rate"]),
+                    ratio,
+                ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _peer_cpu(peer: dict | None, what: str) -> dict | None:
+    """A peer result as calls per CPU-second (peer_bench measures both), named `what`."""
+    if peer is None or peer.get("status") != "ok":
+        return peer
+    return {**peer, "rate": peer["cpu_rate"], "what": what}
+
+
+def table_rows(res: dict, a) -> list[dict]:
+    """The table's rows from the measured numbers (``main``'s res) and the options."""
+    sw = res.get("sweep", {})
+    return [
+        {
+            "quantity": "WaypointEnv steps per second, random actions",
+            "value": res.get("env_random_steps_per_s"),
+            "setting": f"{a.env_envs:,} envs x 200 steps, jit(scan(vmap(step))), float32",
+        },
+        {
+            "quantity": "WaypointEnv steps per second, MLP policy",
+            "value": res.get("env_steps_per_s"),
+            "setting": "same, a 64x64 tanh MLP choosing the actions",
+        },
+        {
+            "quantity": "docking env steps per CPU-second, random actions",
+            "value": res.get("docking_steps_per_cpu_s"),
+            "setting": f"make('docking'), {a.env_envs:,} envs x 200 steps (as "
+            "benchmarks/docking_throughput.py)",
+            "peer": _peer_cpu(res.get("peer_sas"), "Docking-v0, one env, steps per CPU-second"),
+        },
+        {
+            "quantity": "RTA filter (RTAFilter) deputy solves per second",
+            "value": res.get("rta_solves_per_s"),
+            "setting": f"{a.rta_batch:,} two-deputy states, 2 QP passes per solve, float64",
+        },
+        {
+            "quantity": "RTA zoo explicit ASIF calls per CPU-second",
+            "value": res.get("zoo_calls_per_cpu_s"),
+            "setting": f"docking3d-explicit-optimization, batch of {a.zoo_batch:,} (as "
+            "benchmarks/rta_zoo_throughput.py)",
+            "peer": _peer_cpu(
+                res.get("peer_rta"),
+                "Docking3dExplicitOptimizationRTA.filter_control, one state per call, "
+                "calls per CPU-second",
+            ),
+        },
+        {
+            "quantity": "SIM (J2) plant agent-seconds simulated per second",
+            "value": res.get("sim_agent_s_per_s"),
+            "setting": f"{a.plant_runs:,} runs x 100 s",
+        },
+        {
+            "quantity": "CPS plant agent-seconds simulated per second",
+            "value": res.get("cps_agent_s_per_s"),
+            "setting": f"{a.plant_runs:,} runs x 20 s",
+        },
+        {
+            "quantity": "training env steps per second, steady",
+            "value": res.get("train_steps_per_s"),
+            "setting": f"train.py --preset paper --timesteps {a.train_timesteps:,}, fresh process",
+            "error": res.get("train_error"),
+        },
+        {
+            "quantity": "sweep runs per minute, compile included",
+            "value": sw.get("cold_runs_per_min"),
+            "setting": f"Exp-3-style, SIM plant + RTA, {sw.get('runs', a.sweep_runs):,} runs",
+        },
+        {
+            "quantity": "sweep runs per minute, compiled",
+            "value": sw.get("warm_runs_per_min"),
+            "setting": "same, second run",
+        },
+    ]
+
+
+def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--peers", action="store_true", help="also measure the peer tools")
-    ap.add_argument("--quick", action="store_true", help="small sizes, no training row")
-    ap.add_argument("--no-training", action="store_true")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--env-envs", type=int, default=16384)
-    ap.add_argument("--rta-batch", type=int, default=8192)
-    ap.add_argument("--plant-runs", type=int, default=512)
-    ap.add_argument("--sweep-runs", type=int, default=2048)
+    ap.add_argument(
+        "--peers",
+        action="store_true",
+        help="also measure safe-autonomy-sims and run-time-assurance (installed once into "
+        ".benchvenvs/; adds their columns)",
+    )
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="smaller sizes (envs 4,096, RTA 2,048, zoo 2,000, plants 128, sweep 512) and no "
+        "training row",
+    )
+    ap.add_argument("--no-training", action="store_true", help="leave out the training row")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="timed runs per row after a warm-up (default 3)"
+    )
+    ap.add_argument(
+        "--env-envs", type=int, default=16384, help="envs of the env rows (default 16,384)"
+    )
+    ap.add_argument(
+        "--rta-batch", type=int, default=8192, help="two-deputy states per RTAFilter call"
+    )
+    ap.add_argument("--zoo-batch", type=int, default=10000, help="states per RTA zoo filter call")
+    ap.add_argument(
+        "--plant-runs", type=int, default=512, help="single-agent runs of the plant rows"
+    )
+    ap.add_argument(
+        "--sweep-runs", type=int, default=2048, help="runs of the sweep rows (default 2,048)"
+    )
     ap.add_argument(
         "--train-timesteps",
         type=int,
         default=1_000_000,
         help="training budget for the steady steps/s (default 1e6; the paper preset's is 3e6)",
     )
-    ap.add_argument("--peer-seconds", type=float, default=5.0)
+    ap.add_argument(
+        "--peer-seconds",
+        type=float,
+        default=5.0,
+        help="length of each timed window of a peer, s (default 5)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     compile_cache.add_option(ap)
-    a = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    a = build_parser().parse_args(argv)
     compile_cache.configure(enabled=not a.no_cache)
     jax.config.update("jax_enable_x64", True)  # the RTA and the SIM plant are float64
     if a.quick:
-        a.env_envs, a.rta_batch, a.plant_runs, a.sweep_runs = 4096, 2048, 128, 512
+        a.env_envs, a.rta_batch, a.zoo_batch, a.plant_runs, a.sweep_runs = (
+            4096,
+            2048,
+            2000,
+            128,
+            512,
+        )
         a.no_training = True
 
     def log(s):
         print(s, file=sys.stderr, flush=True)
 
     res: dict = {}
+    sections: dict = {}
+    head = {
+        "load_start": _load1(),
+        "date": time.strftime("%b %d %Y %H:%M UTC", time.gmtime()),
+        "skipped": [],
+    }
     t_all = time.perf_counter()
-    log("env ...")
-    res["env_random_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "random")
-    res["env_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "mlp")
-    log("rta ...")
-    res["rta_solves_per_s"] = bench_rta(a.rta_batch, a.repeats)
-    log("plants ...")
-    res["sim_agent_s_per_s"] = bench_plant("sim", a.plant_runs, 100, a.repeats)
-    res["cps_agent_s_per_s"] = bench_plant("cps", a.plant_runs, 20, a.repeats)
-    if not a.no_training:
-        log("training (fresh train.py process) ...")
-        try:
-            tr = bench_training(a.train_timesteps)
-            res["train_steps_per_s"] = tr["steady_sps"]
-        except Exception as e:  # noqa: BLE001 - reported in the table
-            res["train_steps_per_s"] = None
-            res["train_error"] = str(e)[-200:]
-    log("sweep ...")
-    sw = bench_sweep(a.sweep_runs, max(1, a.repeats - 1))
-    res["sweep_cold_runs_per_min"] = sw["cold_runs_per_min"]
-    res["sweep_warm_runs_per_min"] = sw["warm_runs_per_min"]
-    if a.peers:
-        log("peer: safe-autonomy-sims ...")
-        res["peer_sas"] = bench_peer("sas", a.peer_seconds, a.repeats, log)
-        log("peer: run-time-assurance ...")
-        res["peer_rta"] = bench_peer("rta", a.peer_seconds, a.repeats, log)
 
-    dev = f"{jax.device_count()} {jax.devices()[0].platform} device(s), {os.cpu_count()} CPUs"
-    print(
-        f"jaxsat {jaxsat.__version__}, jax {jax.__version__}, {dev}; "
-        f"median of {a.repeats}; {time.perf_counter() - t_all:.0f} s in all\n"
-    )
-    rows = [
-        (
-            "env steps/s, random actions",
-            res["env_random_steps_per_s"],
-            f"WaypointEnv, {a.env_envs} envs",
-            res.get("peer_sas"),
-        ),
-        ("env steps/s, MLP policy", res["env_steps_per_s"], "same, 64x64 tanh MLP", None),
-        (
-            "RTA filter solves/s",
-            res["rta_solves_per_s"],
-            f"RTAFilter, {a.rta_batch} x 2 deputies, 2 QP passes",
-            res.get("peer_rta"),
-        ),
-        (
-            "SIM (J2) plant agent-s/s",
-            res["sim_agent_s_per_s"],
-            f"{a.plant_runs} runs x 100 s",
-            None,
-        ),
-        ("CPS plant agent-s/s", res["cps_agent_s_per_s"], f"{a.plant_runs} runs x 20 s", None),
-        (
-            "training env steps/s",
-            res.get("train_steps_per_s"),
-            "train.py --preset paper, steady" if not a.no_training else "skipped",
-            None,
-        ),
-        (
-            "sweep runs/min, cold",
-            res["sweep_cold_runs_per_min"],
-            f"Exp-3-style, SIM + RTA, {sw['runs']} runs, compile included",
-            None,
-        ),
-        ("sweep runs/min, warm", res["sweep_warm_runs_per_min"], "same, compiled", None),
-    ]
-    hdr = "| quantity | jaxsat | setting | peer | peer rate | jaxsat / peer |"
-    print(hdr)
-    print("|---|---|---|---|---|---|")
-    for name, val, setting, peer in rows:
-        if peer is None:
-            pcol = prate = ratio = "" if not a.peers else "-"
-        elif peer.get("status") != "ok":
-            pcol, prate, ratio = peer["status"], "-", "-"
+    def section(name: str, what: str):
+        log(f"{name} ...")
+        sections[name] = time.perf_counter()
+        return doing(f"{name}: {what}")
+
+    def done(name: str):
+        sections[name] = time.perf_counter() - sections[name]
+
+    with Heartbeat():
+        with section("env", "WaypointEnv and docking env, compile and timed runs"):
+            res["env_random_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "random")
+            res["env_steps_per_s"] = bench_env(a.env_envs, 200, a.repeats, "mlp")
+            res["docking_steps_per_cpu_s"] = bench_docking(a.env_envs, 200, a.repeats)
+        done("env")
+        with section("rta", "RTAFilter and the zoo's explicit ASIF, compile and timed calls"):
+            res["rta_solves_per_s"] = bench_rta(a.rta_batch, a.repeats)
+            res["zoo_calls_per_cpu_s"] = bench_zoo(a.zoo_batch, a.repeats)
+        done("rta")
+        with section("plants", "SIM and CPS plants, compile and timed runs"):
+            res["sim_agent_s_per_s"] = bench_plant("sim", a.plant_runs, 100, a.repeats)
+            res["cps_agent_s_per_s"] = bench_plant("cps", a.plant_runs, 20, a.repeats)
+        done("plants")
+        if not a.no_training:
+            with section("training", "a fresh train.py process, compile and training"):
+                try:
+                    tr = bench_training(a.train_timesteps)
+                    res["train_steps_per_s"] = tr["steady_sps"]
+                except Exception as e:  # noqa: BLE001 - reported in the table
+                    res["train_steps_per_s"] = None
+                    res["train_error"] = str(e)[-200:]
+            done("training")
         else:
-            pcol = f"{peer['tool']} ({peer['what']}, Python {peer['python']})"
-            prate = _fmt(peer["rate"])
-            ratio = f"{val / peer['rate']:,.0f}x" if val else "-"
-        print(f"| {name} | {_fmt(val)} | {setting} | {pcol} | {prate} | {ratio} |")
+            head["skipped"].append("training (--quick or --no-training)")
+        with section("sweep", "the sweep cold (compile included), then warm"):
+            res["sweep"] = bench_sweep(a.sweep_runs, max(1, a.repeats - 1))
+        done("sweep")
+        if a.peers:
+            with section("peers", "safe-autonomy-sims and run-time-assurance, timed windows"):
+                res["peer_sas"] = bench_peer("sas", a.peer_seconds, a.repeats, log)
+                res["peer_rta"] = bench_peer("rta", a.peer_seconds, a.repeats, log)
+            done("peers")
+
+    head.update(
+        jaxsat=jaxsat.__version__,
+        jax=jax.__version__,
+        devices=f"{jax.device_count()} {jax.devices()[0].platform} device(s)",
+        cpu=_cpu_model(),
+        cores=len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        load_end=_load1(),
+        repeats=a.repeats,
+        sections={k: v for k, v in sections.items()},
+        total_s=time.perf_counter() - t_all,
+    )
+    print(render_table(head, table_rows(res, a)))
     if a.json:
-        a.json.write_text(json.dumps(res, indent=2, default=str))
+        a.json.write_text(json.dumps({"head": head, **res}, indent=2, default=str))
     return 0
 
 
