@@ -16,6 +16,8 @@ def leave_interrupted(line: str) -> None:  # pragma: no cover - exercised throug
     """Flush stdout, print `line` on stderr, release the held locks, exit 130 now."""
     try:
         sys.stdout.flush()
+        if sys.stderr.isatty():
+            sys.stderr.write("\r\x1b[K")  # erase a status line (cli.heartbeat) left there
     except Exception:
         pass
     print(line, file=sys.stderr, flush=True)
