@@ -6,6 +6,7 @@ import math
 import time
 from pathlib import Path
 
+from jaxsat.activity import doing
 from jaxsat.cli.common import (
     _argv_line,
     _folder,
@@ -20,6 +21,8 @@ from jaxsat.cli.common import (
 from jaxsat.cli.output import (
     check_file_target,
     make_manifest,
+    shown,
+    shown_in,
     update_latest,
     write_manifest,
 )
@@ -213,11 +216,11 @@ def cmd_scenario(args) -> int:
             )
     if args.json:
         _write_json(args.json, res)
-    print(
-        f"wrote {out}/: {', '.join(written)}"
-        + "".join(f", {f}" for f in figs)
-        + (f", and {args.json}" if args.json else "")
-        + (f"; {root / 'latest'} points at it" if root is not None else "")
+    print(  # paths relative to the working directory when under it, else absolute
+        f"wrote {shown(out)}/: {', '.join(written)}"
+        + "".join(f", {shown_in(f, out)}" for f in figs)
+        + (f", and {shown(args.json)}" if args.json else "")
+        + (f"; {shown(root / 'latest')} points at it" if root is not None else "")
     )
     return _nonfinite_exit({sc.name: res})
 
@@ -233,7 +236,8 @@ def _scenario_plant(sc):
 
 def cmd_sweep(args) -> int:
     """The sweep's own CLI (it reports an interrupt itself: finished chunks are kept)."""
-    from jaxsat.cli.sweep import main as sweep_main
+    with doing("loading the sweep engine"):
+        from jaxsat.cli.sweep import main as sweep_main
 
     return sweep_main(args)
 
@@ -259,7 +263,8 @@ def add_ray_options(p) -> None:
 
 
 def cmd_rare(args) -> int:
-    from jaxsat.cli.rare import main as rare_main
+    with doing("loading the rare-event engine"):
+        from jaxsat.cli.rare import main as rare_main
 
     return rare_main(args)
 

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxsat.activity import doing
 from jaxsat.bounds import check_chunk_loops, check_sweep_bounds
 from jaxsat.experiment import METRICS, controller_for
 from jaxsat.identity import policy_ref
@@ -60,6 +63,18 @@ class Job:
     batched: list
 
 
+#: What the chunk program has been called with in this process (``_signature``): a first
+#: chunk of another compiles the program (or loads it from the compile cache); only said.
+_CALLED: set = set()
+
+
+def _signature(job) -> tuple:
+    """The chunk program's static argument and the shapes and dtypes of its inputs."""
+    spec, driver, const = job.shared
+    leaves, tree = jax.tree.flatten((driver, const, job.keys, job.batched))
+    return spec, tree, tuple((np.shape(x), str(getattr(x, "dtype", type(x)))) for x in leaves)
+
+
 class LocalExecutor:
     """Computes the jobs in order in this process, the blocks split over `mesh`'s devices."""
 
@@ -73,10 +88,27 @@ class LocalExecutor:
     def map(self, jobs):
 
         put = (lambda a: shard_batch(a, self.mesh)) if self.mesh.size > 1 else jnp.asarray
-        for job in jobs:
+        seen = set()
+        jobs = iter(jobs)
+        while True:
+            with doing("preparing the next chunk's inputs"):  # its first call compiles
+                job = next(jobs, None)
+            if job is None:
+                return
             spec, driver, const = job.shared
-            res = _chunk_program(spec, driver, const, put(job.keys), [put(a) for a in job.batched])
-            yield job, to_host(res)
+            first = job.group not in seen
+            seen.add(job.group)
+            what = f"program {job.group + 1}: first chunk ({len(job.ids):,} runs)"
+            if first and (sig := _signature(job)) not in _CALLED:  # compiles (or loads) it
+                _CALLED.add(sig)
+                what = f"program {job.group + 1}: compiling, then its first chunk"
+                what += f" ({len(job.ids):,} runs)"
+            with doing(what) if first else contextlib.nullcontext():
+                res = _chunk_program(
+                    spec, driver, const, put(job.keys), [put(a) for a in job.batched]
+                )
+                res = to_host(res)
+            yield job, res
 
 
 def _jobs(design, groups, policy, config, *, chunk_runs, done, devices, mesh):
