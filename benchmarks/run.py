@@ -169,10 +169,11 @@ def bench_plant(kind: str, n: int, steps: int, repeats: int) -> float:
 
 
 def bench_training(timesteps: int) -> dict:
-    from train_throughput import run_one
+    from train_throughput import ROOT, run_one
 
     with tempfile.TemporaryDirectory() as tmp:
-        return run_one(jax.device_count(), 0, timesteps, Path(tmp) / "run")
+        out = Path(tmp) / "run"
+        return run_one(ROOT, 0, out, None, jax.device_count(), timesteps=timesteps, stop=False)
 
 
 def bench_sweep(runs: int, repeats: int) -> dict:

@@ -29,9 +29,10 @@ from jaxsat.training import checkpoints as ck  # noqa: E402
 from jaxsat.training.ppo import PRESETS, RunError, validate_run_dir  # noqa: E402
 
 
-def _run_train(args, timeout=240, cwd=ROOT):
+def _run_train(args, timeout=240, cwd=ROOT, extra_env=None):
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
+    env.update(extra_env or {})
     return subprocess.run(
         [sys.executable, str(ROOT / "train.py"), *args],
         capture_output=True,
@@ -45,13 +46,25 @@ def _run_train(args, timeout=240, cwd=ROOT):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("train") / "smoke"
-    p = _run_train(["--preset", "smoke", "--out", str(run), "--final-episodes", "0"])
+    p = _run_train(
+        ["--preset", "smoke", "--out", str(run), "--final-episodes", "0"],
+        extra_env={"JAX_LOG_COMPILES": "1"},  # for test_one_evaluation_program
+    )
     assert p.returncode == 0, p.stderr[-3000:]
-    return run, p.stdout
+    return run, p.stdout, p.stderr
+
+
+def test_one_evaluation_program(smoke_run):
+    """brax's evaluator is lowered once over the run's three evals (jaxsat._compat), and no
+    program is built for the eval env's reset alone (brax compiled one only for a buffer)."""
+    err = smoke_run[2]
+    lowered = [ln for ln in err.splitlines() if "jaxpr to MLIR module conversion" in ln]
+    assert sum("jit(generate_eval_unroll)" in ln for ln in lowered) == 1, lowered
+    assert not any("jit(reset)" in ln for ln in lowered), lowered
 
 
 def test_smoke_training_end_to_end(smoke_run):
-    run, out = smoke_run
+    run, out, _ = smoke_run
     cfg = PRESETS["smoke"]
     assert out.splitlines()[0].startswith("note: the smoke preset is a pipeline check")
     assert out.rstrip().endswith("train with the default preset (python train.py) for one")
@@ -86,7 +99,7 @@ def test_smoke_training_end_to_end(smoke_run):
 
 
 def test_export_load_identical_actions(smoke_run):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     params = ck.load_checkpoint(run)  # latest checkpoint = the final params
     netcfg = ck.checkpoint_network_config(run)
     from_ckpt = ck.policy_from_params(params, netcfg)
@@ -121,7 +134,7 @@ def test_export_load_identical_actions(smoke_run):
 
 
 def test_resume_continues_step_count(smoke_run, tmp_path):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     cfg = PRESETS["smoke"]
     copy = tmp_path / "resumed"
     shutil.copytree(run, copy)
@@ -150,7 +163,7 @@ def test_resume_continues_step_count(smoke_run, tmp_path):
 def test_one_digest_for_a_run_its_checkpoints_and_its_export(smoke_run):
     """A run directory (its newest complete checkpoint), its checkpoints directory, that
     step directory and the export are one policy: one digest, recorded in run.json."""
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     digest = ck.load_policy(run / "policy").digest
     newest = ck.latest_checkpoint(run / "checkpoints")[1]
     for name in (run, run / "checkpoints", newest):
@@ -161,7 +174,7 @@ def test_one_digest_for_a_run_its_checkpoints_and_its_export(smoke_run):
 
 
 def test_a_run_with_a_damaged_newest_checkpoint_as_policy_falls_back(smoke_run, tmp_path):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     copy = tmp_path / "run"
     shutil.copytree(run, copy, ignore=lambda d, names: ["policy"] if Path(d) == run else [])
     cks = ck.list_checkpoints(copy / "checkpoints")
@@ -183,7 +196,7 @@ def test_resume_falls_back_past_a_damaged_checkpoint_and_locks_the_run(smoke_run
     from jaxsat.locks import LockedError
     from jaxsat.training.rundir import open_run
 
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     copy = tmp_path / "damaged"
     shutil.copytree(run, copy)
     cks = ck.list_checkpoints(copy / "checkpoints")
@@ -213,7 +226,7 @@ def test_resume_falls_back_past_a_damaged_checkpoint_and_locks_the_run(smoke_run
 
 
 def test_missing_and_corrupt_checkpoints(smoke_run, tmp_path):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     with pytest.raises(ck.CheckpointError, match="does not exist"):
         ck.load_checkpoint(tmp_path / "nowhere")
     with pytest.raises(ck.CheckpointError, match="no complete checkpoint"):
@@ -296,7 +309,7 @@ def test_non_default_network_trains_exports_and_loads(tmp_path):
 
 def test_resume_refuses_network_change(smoke_run, capsys, monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     with pytest.raises(SystemExit) as e:
         train_cli.main(["--resume", str(run), "--activation", "tanh"])
     assert e.value.code == 2
@@ -304,7 +317,7 @@ def test_resume_refuses_network_change(smoke_run, capsys, monkeypatch):
 
 
 def test_output_dir_holding_another_run(smoke_run, tmp_path, capsys):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     before = {p: p.stat().st_mtime_ns for p in run.rglob("*")}
     with pytest.raises(SystemExit) as e:
         train_cli.main(["--preset", "smoke", "--out", str(run)])
@@ -350,7 +363,7 @@ TRAINED_DEFAULTS = {"f_c": 1.0, "mass": 1.0, "dt": 1.0, "obs_position_scale": 10
 
 
 def test_export_records_controller_constants(smoke_run, tmp_path):
-    run, _ = smoke_run
+    run, _, _ = smoke_run
     # train.py's export: the WaypointParams trained with
     meta = json.loads((run / "policy" / "policy.json").read_text())
     assert meta["controller"] == TRAINED_DEFAULTS

@@ -11,6 +11,9 @@ from jaxsat.cli.interrupt import leave_interrupted
 __all__ = ["configure_process", "device_count", "exit_on_sigint", "interrupt_line", "on_interrupt"]
 
 _DEVFLAG = "--xla_force_host_platform_device_count"
+# XLA:CPU compiles without LLVM's expensive optimization passes: the training programs compile
+# in ~0.8x the CPU time, the same numbers out (docs/training.md, "Throughput").
+_FASTCOMPILE = "--xla_llvm_disable_expensive_passes"
 
 
 def _host_cores() -> int:
@@ -24,13 +27,13 @@ def configure_process(environ=os.environ) -> None:
     """Process setup for training; must run before jax is imported (this module imports none).
 
     Every host CPU core becomes a separate XLA device (unless XLA_FLAGS already sets the
-    count). JAX's 64-bit mode stays off: training needs no float64. The persistent compilation
-    cache is turned on in main() (``jaxsat.compile_cache``; --no-cache turns it off).
+    count), and LLVM's expensive passes are off (unless XLA_FLAGS sets that flag). JAX's 64-bit
+    mode stays off: training needs no float64. The persistent compilation cache is turned on in
+    main() (``jaxsat.compile_cache``; --no-cache turns it off).
     """
-    if _DEVFLAG not in environ.get("XLA_FLAGS", ""):
-        environ["XLA_FLAGS"] = (
-            environ.get("XLA_FLAGS", "") + f" {_DEVFLAG}={_host_cores()}"
-        ).strip()
+    for flag, value in ((_DEVFLAG, _host_cores()), (_FASTCOMPILE, "true")):
+        if flag not in environ.get("XLA_FLAGS", ""):
+            environ["XLA_FLAGS"] = (environ.get("XLA_FLAGS", "") + f" {flag}={value}").strip()
 
 
 def device_count() -> int:

@@ -180,6 +180,17 @@ PRESETS: dict[str, PPOConfig] = {
     # The shipped policy's recipe (docs/training.md): the paper's PPO setup plus 0.5 m/s of
     # velocity-observation noise while training (the lab's fed-back velocity is noisy).
     "paper": PPOConfig(train_vel_noise=0.5),
+    # Seconds to a working policy (docs/training.md, "Fast preset"): the paper preset with 8x
+    # smaller PPO updates (unroll 10, batch 64 x 8 minibatches: 5,120 steps per update, so 8x
+    # the updates per environment step) and an eval of 256 fresh episodes every 40,960 steps.
+    "fast": PPOConfig(
+        train_vel_noise=0.5,
+        num_timesteps=1_228_800,
+        num_evals=31,
+        unroll_length=10,
+        batch_size=64,
+        num_minibatches=8,
+    ),
     # Seconds: for tests and a quick check of the pipeline; learns nothing useful.
     "smoke": PPOConfig(
         num_timesteps=8 * 32 * 10 * 2,
