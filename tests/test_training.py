@@ -423,3 +423,18 @@ def test_constant_mismatch_raises_naming_the_constant():
             ck.check_policy_constants(pol, **kw)
         assert "\n" not in str(e.value) and repr(float(value)) in str(e.value)
     ck.check_policy_constants(lambda obs: obs, **{**same, "f_c": 9.0})  # a plain callable: none
+
+
+def test_training_process_flags_keep_what_the_user_set():
+    """configure_process: the device count and LLVM's fast-compile flag are added to XLA_FLAGS
+    only where the user has not set them."""
+    from jaxsat.cli.training_process import configure_process
+
+    env = {}
+    configure_process(env)
+    flags = env["XLA_FLAGS"].split()
+    assert "--xla_llvm_disable_expensive_passes=true" in flags
+    assert any(f.startswith("--xla_force_host_platform_device_count=") for f in flags)
+    env = {"XLA_FLAGS": "--xla_llvm_disable_expensive_passes=false"}
+    configure_process(env)
+    assert "--xla_llvm_disable_expensive_passes=true" not in env["XLA_FLAGS"].split()
