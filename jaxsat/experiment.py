@@ -41,7 +41,8 @@ __all__ = [
     "REPORTED",
 ]
 
-#: Metric names of SPEC section 6 / issue 7 (per run; ``summarize`` adds means and SDs).
+#: Metric names of SPEC section 6 / issue 7 (per run; ``summarize`` adds means and SDs); the
+#: ``*_certified*`` ones bound the sampled extremes in continuous time (``Plant.envelope``).
 METRICS = (
     "targets_reached",
     "time_s",
@@ -50,6 +51,9 @@ METRICS = (
     "min_separation_m",
     "min_chief_distance_m",
     "max_speed",
+    "min_separation_certified_m",
+    "min_chief_distance_certified_m",
+    "max_speed_certified",
     "rta_active_fraction",
     "mean_intervention",
 )

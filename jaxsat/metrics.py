@@ -44,6 +44,9 @@ UNITS = {
     "min_separation_m": "m",
     "min_chief_distance_m": "m",
     "max_speed": "m/s",
+    "min_separation_certified_m": "m",
+    "min_chief_distance_certified_m": "m",
+    "max_speed_certified": "m/s",
     "rta_active_fraction": "",
     "mean_intervention": "N",
 }
@@ -56,7 +59,7 @@ def metric_label(m: str) -> str:
 
 
 #: Metrics that do not exist for some scenarios: name -> minimum number of agents.
-NOT_APPLICABLE = {"min_separation_m": 2}
+NOT_APPLICABLE = {"min_separation_m": 2, "min_separation_certified_m": 2}
 
 
 def _n_agents(result: Mapping[str, Any]) -> int | None:

@@ -131,6 +131,21 @@ def test_trajectory_output_shapes():
     assert tr["true"].shape == (1, T, 1, 6) and tr["applied"].shape == (1, T, 1, 3)
     alive = tr["running"][0, :, 0]
     np.testing.assert_allclose(tr["t"][0][alive].max(), r["time_s"][0])
+    # the figure's speed panel plots the between-tick envelope: its peak is the table's
+    import matplotlib.pyplot as plt
+
+    from jaxsat.report.figures import figure_run
+
+    fig = figure_run(r, sc, title="t")
+    ax = next(a for a in fig.get_axes() if a.get_title().startswith("speed"))
+    (line,) = [ln for ln in ax.get_lines() if "v_c" not in ln.get_label()]
+    y = np.asarray(line.get_ydata(), float)
+    assert np.nanmax(y) == float(r["max_speed"][0])
+    tick_end = np.linalg.norm(tr["true"][0, : len(y), 0, 3:], axis=-1)
+    ok = alive[: len(y)]
+    assert np.all(y[ok] >= tick_end[ok] * (1 - 1e-12))  # to the rounding of the norms
+    assert np.any(y > tick_end + 1e-6)  # braking: the tick's peak is at its start, not its end
+    plt.close(fig)
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,7 @@ def _fake(A=5, R=3, T=60, rta=True):
     traj = {
         "t": t,
         "true": np.concatenate([pos, vel], -1),
+        "speed_envelope": np.linalg.norm(vel, axis=-1) * 1.01,
         "obs": np.concatenate([pos, vel], -1),
         "waypoint": np.broadcast_to(-starts, (R, T, A, 3)).copy(),
         "nominal": rng.uniform(-1, 1, (R, T, A, 3)),

@@ -79,6 +79,9 @@ _SCENARIO_ROWS = (
     ("min_separation_m", "min agent-agent m"),
     ("min_chief_distance_m", "min agent-chief m"),
     ("max_speed", "max speed m/s"),
+    ("min_separation_certified_m", "certified min agent-agent m"),
+    ("min_chief_distance_certified_m", "certified min agent-chief m"),
+    ("max_speed_certified", "certified max speed m/s"),
     ("rta_active_fraction", "RTA active fraction"),
     ("mean_intervention", "mean intervention N"),
 )

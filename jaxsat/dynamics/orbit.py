@@ -34,6 +34,7 @@ __all__ = [
     "elements_to_eci",
     "rk4_step",
     "j2_relative_substeps",
+    "relative_rhs",
 ]
 
 
@@ -214,6 +215,17 @@ def _relative_rhs(y, u, inv_m, one, *, mu, r_e, j2):
     ac = _materialize((fcxy * cx, fcxy * cy, fcz * cz), one)
     ad = _materialize((ax, ay, az), one)
     return (cvx, cvy, cvz) + ac, (dvx, dvy, dvz) + ad
+
+
+def relative_rhs(chief, d_eci, thrust_hill, mass, *, mu=MU_EARTH, r_e=R_EARTH, j2=J2_EARTH):
+    """Time derivatives of the chief ECI state (6,) and the deputy ECI offsets (A, 6) under
+    constant Hill-frame thrust (A, 3) N (the ODE that ``j2_relative_substeps`` integrates)
+    -> (chief_dot (6,), d_dot (A, 6)), m/s and m/s^2."""
+    c = tuple(chief[..., i] for i in range(6))
+    d = tuple(d_eci[..., i] for i in range(6))
+    u = tuple(thrust_hill[..., i] for i in range(3))
+    dc, dd = _relative_rhs((c, d), u, 1.0 / mass, 1.0, mu=mu, r_e=r_e, j2=j2)
+    return jnp.stack(dc, axis=-1), jnp.stack(dd, axis=-1)
 
 
 def j2_relative_substeps(

@@ -46,7 +46,15 @@ from jaxsat.dynamics.quadrotor import (
     tracking_command,
 )
 from jaxsat.params import config
-from jaxsat.plants.base import Envelope, Plant, WrappedPlant, envelope_merge, envelope_of
+from jaxsat.plants.base import (
+    Envelope,
+    Plant,
+    WrappedPlant,
+    certify,
+    envelope_merge,
+    envelope_of,
+    interval_bounds,
+)
 from jaxsat.validation import check_range
 
 __all__ = ["CPSPlant", "CPSState", "COUPLINGS"]
@@ -249,7 +257,7 @@ class CPSPlant(WrappedPlant):
 
         def body(carry, inp):
             x, w, buf, nint, env = carry
-            pr0, vr0, pr1, vr1, xi_g, xi_m = inp
+            pr0, vr0, ar0, pr1, vr1, ar1, xi_g, xi_m = inp
             a_ff = (vr1 - vr0) / h
             if self.ideal_tracking:
                 x_new = jnp.stack([pr1, vr1, a_ff], axis=-1)
@@ -275,16 +283,25 @@ class CPSPlant(WrappedPlant):
             # the true state in the space frame: the quadrotor (emulated) or the reference
             now = jnp.where(mask[:, None], lab_true, jnp.concatenate([pr1, vr1], axis=-1))
             env = envelope_merge(env, envelope_of(self._to_space(now)))
+            if self.ideal_tracking:
+                u = jnp.zeros_like(pr0)
+            ref = (pr0, vr0, ar0, pr1, vr1, ar1, jr)
+            env = certify(env, self._lab_interval(x, x_new, u, w, ref, h, mask))
             return (x_new, w_new, buf, nint + inter.astype(dtype), env), (sample, lab)
 
         xi = jax.random.normal(k_lab, (2, S, A, 3), dtype)  # gust and capture noise
         # the reference at every lab sample, vectorized outside the loop: (S + 1, A, 3)
         taus = (jnp.arange(S + 1, dtype=dtype) * h)[:, None, None]
         pr, vr = hermite_reference(P0, V0, P1, V1, T, taus)
+        # the reference's acceleration 2 c2 + 6 c3 tau and constant jerk 6 c3
+        c2 = (3.0 * (P1 - P0) - (2.0 * V0 + V1) * T) / T**2
+        c3 = (2.0 * (P0 - P1) + (V0 + V1) * T) / T**3
+        ar = 2.0 * c2 + 6.0 * c3 * taus
+        jr = 6.0 * c3
         env0 = envelope_of(self.true_state(state))
         carry0 = (state.quad, state.gust, state.buf, jnp.zeros((A,), dtype), env0)
         (quad, gust, buf, nint, env), (samples, lab_traj) = jax.lax.scan(
-            body, carry0, (pr[:-1], vr[:-1], pr[1:], vr[1:], xi[0], xi[1])
+            body, carry0, (pr[:-1], vr[:-1], ar[:-1], pr[1:], vr[1:], ar[1:], xi[0], xi[1])
         )
         # the step's captures (S, A, 6), oldest first, prepended newest-first to the history
         stream = jnp.concatenate([jnp.swapaxes(samples[::-1], 0, 1), state.hist], axis=1)
@@ -305,6 +322,52 @@ class CPSPlant(WrappedPlant):
         )
         return new, lab_traj
 
+    def _lab_interval(self, x, x_new, u, w, ref, h, mask):
+        """Certified extremes over one lab substep of h s (space frame): the emulated
+        quadrotors from lab state x to x_new (A, 3 axes, 3 [p, v, a]) under held command u
+        and gust w (A, 3); the reference ref = (p0, v0, a0, p1, v1, a1, jerk) (A, 3) each
+        for the simulated deputies (and every deputy under ideal tracking). Module docstring.
+        -> (min_sep (), min_chief (A,), max_speed (A,))."""
+        n = lambda v: jnp.linalg.norm(v, axis=-1)  # noqa: E731
+        qp, fr = self.quad, self.frame
+        c, lag = qp.drag, qp.thrust_lag
+        pr0, vr0, ar0, pr1, vr1, ar1, jr = ref
+        # reference (cubic Hermite): p'' linear in time, so |p''| peaks at an end
+        A_r = jnp.maximum(n(ar0), n(ar1))
+        V_r = n(vr0) + A_r * h
+        J_r = n(jr)
+        if self.ideal_tracking:
+            emu = jnp.zeros(mask.shape, bool)
+            p0, v0, a0, p1, v1, a1 = pr0, vr0, ar0, pr1, vr1, ar1
+            V, A, J = V_r, A_r, J_r
+        else:
+            q0, q1 = x[..., 1], x_new[..., 1]  # lab velocities (A, 3)
+            if lag > 0:  # a(t) = u + (a_0 - u) exp(-t / lag): between a_0 and u
+                F = jnp.maximum(n(x[..., 2]), n(u)) + n(w)
+                e0, e1 = x[..., 2], x_new[..., 2]
+                jerk_lag = n(u - x[..., 2]) / lag
+            else:  # no lag: the acceleration is u over the substep
+                F = n(u) + n(w)
+                e0, e1, jerk_lag = u, u, 0.0
+            Vq = n(q0) + F * h  # v' = a - c v + w and the drag only slows
+            Aq = F + c * Vq
+            emu = mask
+            p0 = jnp.where(emu[:, None], x[..., 0], pr0)
+            v0 = jnp.where(emu[:, None], q0, vr0)
+            p1 = jnp.where(emu[:, None], x_new[..., 0], pr1)
+            v1 = jnp.where(emu[:, None], q1, vr1)
+            a0 = jnp.where(emu[:, None], e0 - c * q0 + w, ar0)
+            a1 = jnp.where(emu[:, None], e1 - c * q1 + w, ar1)
+            V = jnp.where(emu, Vq, V_r)
+            A = jnp.where(emu, Aq, A_r)
+            J = jnp.where(emu, jerk_lag + c * Aq, J_r)  # v'' = a' - c v'
+        o = jnp.asarray(np.asarray(fr.origin, float), x.dtype)
+        k = 1.0 / fr.scale  # lab -> space lengths (the axis permutation keeps norms)
+        P = n(p0 - o) + V * h
+        st0 = jnp.concatenate([p0 - o, v0], axis=-1) * k
+        st1 = jnp.concatenate([p1 - o, v1], axis=-1) * k
+        return interval_bounds(st0, a0 * k, st1, a1 * k, h, P * k, V * k, A * k, J * k)
+
     def envelope(self, prev: CPSState, thrust, state: CPSState) -> Envelope:
         """state_feedback: extremes over every lab substep of the emulated quadrotors (scaled
         to the Hill frame; simulated deputies: the inner plant's substeps) and the tick ends;
@@ -314,10 +377,15 @@ class CPSPlant(WrappedPlant):
             return inner
         env = state.env
         mask = self._mask(env.min_chief.shape[0])
+        lo = lambda a, b: jnp.where(mask, a, jnp.minimum(a, b))  # noqa: E731
+        hi = lambda a, b: jnp.where(mask, a, jnp.maximum(a, b))  # noqa: E731
         return Envelope(
             min_sep=env.min_sep,
-            min_chief=jnp.where(mask, env.min_chief, jnp.minimum(env.min_chief, inner.min_chief)),
-            max_speed=jnp.where(mask, env.max_speed, jnp.maximum(env.max_speed, inner.max_speed)),
+            min_chief=lo(env.min_chief, inner.min_chief),
+            max_speed=hi(env.max_speed, inner.max_speed),
+            min_sep_cert=env.min_sep_cert,
+            min_chief_cert=lo(env.min_chief_cert, inner.min_chief_cert),
+            max_speed_cert=hi(env.max_speed_cert, inner.max_speed_cert),
         )
 
     def observe(self, state: CPSState) -> jax.Array:

@@ -23,21 +23,99 @@ from jaxsat.dynamics.orbit import (
     elements_to_eci,
     hill_to_eci_rel,
     j2_relative_substeps,
+    relative_rhs,
 )
 from jaxsat.params import config, require_x64
-from jaxsat.plants.base import Envelope, Plant, envelope_merge, envelope_of
+from jaxsat.plants.base import (
+    Envelope,
+    Plant,
+    certify,
+    distance_bounds,
+    envelope_merge,
+    envelope_of,
+    speed_bound,
+)
 from jaxsat.plants.timing import Timing, timed_tick
 from jaxsat.validation import check_positive, check_range
 
 __all__ = ["ChiefOrbit", "J2Plant", "J2State"]
 
 
+def _gravity_bound(r, mu, r_e, j2):
+    """Upper bound of |g| (two-body + J2) at radius >= r: mu/r^2 (1 + 6 J2 (R_E/r)^2), m/s^2."""
+    return mu / r**2 * (1.0 + 6.0 * j2 * (r_e / r) ** 2)
+
+
+def _gradient_bound(r, mu, r_e, j2):
+    """Upper bound of the gravity Jacobian's norm at radius >= r (1/s^2): 2 mu/r^3 (two-body,
+    exact) + 84 mu J2 R_E^2 / r^5 (the J2 potential's Hessian, term by term)."""
+    return mu / r**3 * (2.0 + 84.0 * j2 * (r_e / r) ** 2)
+
+
+def _node_bounds(chief, d, thrust, h, mass, mu, r_e, j2):
+    """Bounds over the exact flow of h s (either direction) from one RK4 node: chief (6,),
+    d (A, 6) ECI offsets, thrust (A, 3) N -> (P, V, A, Jd, Jw) (A,) each (module docstring;
+    inf where the bootstrap does not close)."""
+    nrm = lambda x: jnp.linalg.norm(x, axis=-1)  # noqa: E731
+    rc, vc = nrm(chief[:3]), nrm(chief[3:])
+    hc = nrm(jnp.cross(chief[:3], chief[3:]))
+    g_half = _gravity_bound(rc / 2.0, mu, r_e, j2)  # valid while |r_c| >= rc / 2
+    r_lo = rc - vc * h - g_half * h * h / 2.0
+    r_hi = rc + vc * h + g_half * h * h / 2.0
+    G = _gravity_bound(r_lo, mu, r_e, j2)
+    v_hi = vc + G * h
+    hdot = r_hi * 6.0 * j2 * r_e**2 * mu / r_lo**4  # |r x a_J2|: only J2 turns h
+    h_lo = hc - hdot * h
+    Om = v_hi / r_lo  # |omega|, omega = r x v / r^2
+    Omd = G / r_lo + 2.0 * v_hi**2 / r_lo**2
+    Omdd = 7.0 * G * v_hi / r_lo**2 + _gradient_bound(r_lo, mu, r_e, j2) * v_hi / r_lo
+    Omdd = Omdd + 10.0 * v_hi**3 / r_lo**3
+    frame = v_hi / r_lo + hdot / h_lo  # the Hill axes' rotation rate
+    P = nrm(d[:, :3]) + nrm(d[:, 3:]) * h + 1.0  # claimed |d| bound (1 m of slack)
+    L = _gradient_bound(r_lo - P, mu, r_e, j2)
+    U = nrm(thrust) / mass
+    A = L * P + U
+    ok = (r_lo > rc / 2.0) & (h_lo > 0) & (r_lo - P > 0) & (A * h * h / 2.0 < 1.0)
+    A = jnp.where(ok, A, jnp.inf)
+    V = nrm(d[:, 3:]) + A * h
+    Jd = L * V + 2.0 * L * v_hi + frame * U
+    Jw = Jd + Omdd * P + 2.0 * Omd * V + Om * A
+    return P, V, A, Jd, Jw
+
+
+def _hill_velocity_eci(chief, d):
+    """w = d' - omega x d (A, 3): the Hill velocity rotated to ECI (|w| = Hill speed)."""
+    omega = jnp.cross(chief[:3], chief[3:]) / jnp.sum(chief[:3] ** 2)
+    return d[:, 3:] - jnp.cross(jnp.broadcast_to(omega, d[:, :3].shape), d[:, :3])
+
+
+def _interval(chief0, d0, chief1, d1, thrust, h, mass, mu, r_e, j2):
+    """Certified extremes over one RK4 substep between nodes (chief0, d0) and (chief1, d1)
+    -> (min_sep (), min_chief (A,), max_speed (A,))."""
+    kw = dict(mu=mu, r_e=r_e, j2=j2)
+
+    def node(chief, d):
+        dc, dd = relative_rhs(chief, d, thrust, mass, **kw)
+        w, wd = jax.jvp(_hill_velocity_eci, (chief, d), (dc, dd))
+        return dd[:, 3:], w, wd
+
+    a0, w0, wd0 = node(chief0, d0)
+    a1, w1, wd1 = node(chief1, d1)
+    b0 = _node_bounds(chief0, d0, thrust, h, mass, mu, r_e, j2)
+    b1 = _node_bounds(chief1, d1, thrust, h, mass, mu, r_e, j2)
+    P, V, A, Jd, Jw = (jnp.maximum(x, y) for x, y in zip(b0, b1, strict=True))
+    sep, chief = distance_bounds(d0, a0, d1, a1, h, P, V, A, Jd)
+    return sep, chief, speed_bound(w0, wd0, w1, wd1, h, Jw)
+
+
 @jax.jit
 def _substep(chief, d, env, thrust, h, mass, mu, r_e, j2):
     """One RK4 substep of h s and the envelope after it -> (chief (6,), d (A, 6), Envelope).
     One traced program for every advance of a tick (the held and the new thrust)."""
-    chief, d = j2_relative_substeps(chief, d, thrust, h, 1, mass, mu=mu, r_e=r_e, j2=j2)
-    return chief, d, envelope_merge(env, envelope_of(eci_rel_to_hill(chief, d)))
+    chief1, d1 = j2_relative_substeps(chief, d, thrust, h, 1, mass, mu=mu, r_e=r_e, j2=j2)
+    env = envelope_merge(env, envelope_of(eci_rel_to_hill(chief1, d1)))
+    env = certify(env, _interval(chief, d, chief1, d1, thrust, h, mass, mu, r_e, j2))
+    return chief1, d1, env
 
 
 @config

@@ -28,10 +28,12 @@ from jaxsat.validation import check_positive
 
 @struct.dataclass
 class NoisyState:
-    """Inner plant state and the current measurement error (A, 6)."""
+    """Inner plant state, the current measurement error (A, 6) and the last step's process
+    acceleration (A, 3) m/s^2 (the envelope's thrust is the disturbed one)."""
 
     inner: Any
     error: jax.Array
+    accel: jax.Array
 
 
 @config
@@ -59,14 +61,22 @@ class NoisyPlant(WrappedPlant):
     def init(self, rel0, key):
         k_inner, k_obs = jax.random.split(key)
         inner = self.inner.init(rel0, k_inner)
-        return NoisyState(inner=inner, error=self._error(k_obs, self.inner.observe(inner)))
+        obs = self.inner.observe(inner)
+        accel = jnp.zeros(obs.shape[:-1] + (3,), obs.dtype)
+        return NoisyState(inner=inner, error=self._error(k_obs, obs), accel=accel)
 
     def step(self, state, thrust, key):
         k_inner, k_acc, k_obs = jax.random.split(key, 3)
         thrust = jnp.asarray(thrust)
         accel = self.accel_std * jax.random.normal(k_acc, thrust.shape, thrust.dtype)
         inner = self.inner.step(state.inner, thrust + self.mass * accel, k_inner)
-        return NoisyState(inner=inner, error=self._error(k_obs, self.inner.observe(inner)))
+        error = self._error(k_obs, self.inner.observe(inner))
+        return NoisyState(inner=inner, error=error, accel=accel)
+
+    def envelope(self, prev, thrust, state):
+        """The inner plant's envelope under the thrust it was stepped with (disturbed)."""
+        thrust = jnp.asarray(thrust) + self.mass * state.accel
+        return self.inner.envelope(prev.inner, thrust, state.inner)
 
     def observe(self, state) -> jax.Array:
         return self.inner.observe(state.inner) + state.error

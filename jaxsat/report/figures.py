@@ -4,7 +4,8 @@
 ``run_scenario(..., trajectory=True)`` result: runs 1.. faint, run 0 bold. Panels: 3-D
 trajectory (equal aspect), x-y and x-z projections (the r_c disc there is only the sphere's
 cross-section: the separations panel is the authority on r_c), distance to the current
-waypoint, thrust per axis, speed with the v_c line, separations (agent-chief and every
+waypoint, thrust per axis, speed (each tick's between-tick peak, the envelope the table's max_speed
+reports) with the v_c line, separations (agent-chief and every
 agent-agent pair in its own colour) with the r_c line, RTA activity (or, with the RTA off,
 cumulative delta-v) and a summary of run 0. Starts are marked with circles, waypoints with
 crosses; legends sit outside the data.
@@ -306,17 +307,18 @@ def figure_run(
         else:
             ax.set_xlabel("time s")
 
-    # speed
+    # speed: each tick's between-tick peak (the plant's envelope) while the agent runs, the
+    # quantity the table's max_speed takes the maximum of
     ax = fig.add_subplot(gs[1, 2])
     for r in _runs_order(R):
         tr = runs[r]
-        sp = np.linalg.norm(tr["true"][..., 3:], axis=-1)
+        sp = np.where(tr["running"], tr["speed_envelope"], np.nan)
         for i in range(A):
             ax.plot(
                 tr["t"], sp[:, i], color=colors[i], label=lab(i) if r == 0 else None, **style_of(r)
             )
     ax.axhline(v_c, color="r", ls="--", label=f"v_c = {v_c:g} m/s{ref}")
-    _style(ax, "time s", "speed m/s", "speed")
+    _style(ax, "time s", "peak speed over the tick m/s", "speed (between-tick envelope)")
 
     # separations: the authority on r_c
     ax = fig.add_subplot(gs[2, 0])

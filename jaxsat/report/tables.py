@@ -26,6 +26,9 @@ TABLE_METRICS = (
     ("min_separation_m", "min agent-agent m", "{:.1f}"),
     ("min_chief_distance_m", "min agent-chief m", "{:.1f}"),
     ("max_speed", "max speed m/s", "{:.2f}"),
+    ("min_separation_certified_m", "cert. agent-agent m", "{:.3f}"),
+    ("min_chief_distance_certified_m", "cert. agent-chief m", "{:.3f}"),
+    ("max_speed_certified", "cert. max speed m/s", "{:.4f}"),
     ("rta_active_fraction", "RTA active frac", "{:.3f}"),
 )
 

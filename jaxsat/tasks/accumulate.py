@@ -8,7 +8,9 @@ Sums (path length, delta-v, RTA activity and intervention, agent-steps) and the 
 count the ``active`` agents only; the separations (``min_sep`` between agents, ``min_chief``
 to the chief) are taken over every agent while ``watch`` is true (an agent that has finished
 its task still flies, and can still be hit). Extremes come from the plant's between-tick
-envelope (``Plant.envelope``); ``max_speed_tick`` is the peak at tick ends.
+envelope (``Plant.envelope``); ``max_speed_tick`` is the peak at tick ends. The certified
+extremes (``*_certified*``) accumulate the envelope's continuous-time bounds the same way:
+certified minima <= the sampled ones, certified peak >= the sampled one.
 """
 
 from __future__ import annotations
@@ -38,6 +40,9 @@ def init_metrics(true0: jax.Array) -> dict:
         "max_speed_tick": jnp.zeros((), f),
         "min_sep": pairwise_min(true0[:, :3]),
         "min_chief": jnp.linalg.norm(true0[:, :3], axis=-1).min(),
+        "max_speed_cert": jnp.zeros((), f),
+        "min_sep_cert": pairwise_min(true0[:, :3]),
+        "min_chief_cert": jnp.linalg.norm(true0[:, :3], axis=-1).min(),
         "rta_active": zA,
         "intervention": zA,
         "agent_steps": zA,
@@ -62,6 +67,15 @@ def update_metrics(m: dict, si: StepInfo, active: jax.Array, watch=True) -> dict
         "min_chief": jnp.where(
             watch, jnp.minimum(m["min_chief"], env.min_chief.min()), m["min_chief"]
         ),
+        "max_speed_cert": jnp.maximum(
+            m["max_speed_cert"], jnp.max(jnp.where(active, env.max_speed_cert, 0))
+        ),
+        "min_sep_cert": jnp.where(
+            watch, jnp.minimum(m["min_sep_cert"], env.min_sep_cert), m["min_sep_cert"]
+        ),
+        "min_chief_cert": jnp.where(
+            watch, jnp.minimum(m["min_chief_cert"], env.min_chief_cert.min()), m["min_chief_cert"]
+        ),
         "rta_active": m["rta_active"] + a * si.rta_active,
         "intervention": m["intervention"] + a * si.intervention,
         "agent_steps": m["agent_steps"] + a,
@@ -79,6 +93,9 @@ def metric_summary(m: dict) -> dict:
         "min_chief_distance_m": m["min_chief"],
         "max_speed": m["max_speed"],
         "max_speed_tick": m["max_speed_tick"],
+        "min_separation_certified_m": m["min_sep_cert"],
+        "min_chief_distance_certified_m": m["min_chief_cert"],
+        "max_speed_certified": m["max_speed_cert"],
         "rta_active_fraction": m["rta_active"].sum() / steps,
         "mean_intervention": m["intervention"].sum() / steps,
         "per_agent_distance_m": m["distance"],

@@ -101,6 +101,7 @@ def _tick(loop: ClosedLoop, task: WaypointTask, c, trajectory: bool):
         out = {
             "t": t2,
             "true": si.true,
+            "speed_envelope": si.envelope.max_speed,
             "obs": si.meas,
             "waypoint": wp,
             "wp_index": c["idx"],
@@ -157,6 +158,7 @@ def _trajectory_buffer(c, num_steps: int) -> dict:
     return {
         "t": z(),
         "true": z(A, 6),
+        "speed_envelope": z(A),
         "obs": z(A, 6),
         "waypoint": z(A, 3),
         "wp_index": z(A, dtype=jnp.int32),
