@@ -21,7 +21,7 @@ from _orbit_ref import gravity_np, hill_axes
 from scipy.integrate import solve_ivp
 
 from jaxsat.dynamics.quadrotor import quad_discretize, quad_step
-from jaxsat.plants.base import envelope_of
+from jaxsat.plants.base import envelope_of, interval_bounds
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.j2 import J2Plant
 from jaxsat.plants.registry import make_plant
@@ -211,8 +211,6 @@ def test_cps_lab_substep_certificate_holds_against_expm():
 @pytest.mark.parametrize("bad", [np.inf, np.nan])
 def test_no_bound_no_certificate(bad):
     """A non-finite acceleration bound certifies nothing (-inf / inf), never a number."""
-    from jaxsat.plants.base import interval_bounds
-
     x = jnp.asarray([[60.0, 0, 0, 0, 1, 0], [-60.0, 0, 0, 0, -1, 0]])
     a = jnp.zeros((2, 3))
     one = jnp.ones(2)

@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 
 import jax.numpy as jnp
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 import scipy.linalg
 
 from jaxsat.experiment import METRICS, run_scenario, summarize
 from jaxsat.plants.cw import N_DEFAULT
+from jaxsat.report.figures import figure_run
 from jaxsat.scenarios import AgentSpec, Scenario, experiment, load_scenario
 
 KP, KD = 0.02, 0.5
@@ -132,10 +134,6 @@ def test_trajectory_output_shapes():
     alive = tr["running"][0, :, 0]
     np.testing.assert_allclose(tr["t"][0][alive].max(), r["time_s"][0])
     # the figure's speed panel plots the between-tick envelope: its peak is the table's
-    import matplotlib.pyplot as plt
-
-    from jaxsat.report.figures import figure_run
-
     fig = figure_run(r, sc, title="t")
     ax = next(a for a in fig.get_axes() if a.get_title().startswith("speed"))
     (line,) = [ln for ln in ax.get_lines() if "v_c" not in ln.get_label()]

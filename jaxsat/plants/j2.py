@@ -83,10 +83,16 @@ def _node_bounds(chief, d, thrust, h, mass, mu, r_e, j2):
     return P, V, A, Jd, Jw
 
 
-def _hill_velocity_eci(chief, d):
-    """w = d' - omega x d (A, 3): the Hill velocity rotated to ECI (|w| = Hill speed)."""
-    omega = jnp.cross(chief[:3], chief[3:]) / jnp.sum(chief[:3] ** 2)
-    return d[:, 3:] - jnp.cross(jnp.broadcast_to(omega, d[:, :3].shape), d[:, :3])
+def _hill_velocity_eci(chief, chief_dot, d, d_dot):
+    """w = d' - omega x d and its time derivative (A, 3) each: the Hill velocity rotated to
+    ECI (|w| = Hill speed), omega = r x v / r^2, omega' = r x a / r^2 - 2 omega (r.v) / r^2."""
+    r, v, a = chief[:3], chief[3:], chief_dot[3:]
+    r2 = jnp.sum(r * r)
+    omega = jnp.cross(r, v) / r2
+    omega_dot = jnp.cross(r, a) / r2 - 2.0 * omega * (jnp.sum(r * v) / r2)
+    cross = lambda x, y: jnp.cross(jnp.broadcast_to(x, y.shape), y)  # noqa: E731
+    w = d[:, 3:] - cross(omega, d[:, :3])
+    return w, d_dot[:, 3:] - cross(omega_dot, d[:, :3]) - cross(omega, d[:, 3:])
 
 
 def _interval(chief0, d0, chief1, d1, thrust, h, mass, mu, r_e, j2):
@@ -96,8 +102,7 @@ def _interval(chief0, d0, chief1, d1, thrust, h, mass, mu, r_e, j2):
 
     def node(chief, d):
         dc, dd = relative_rhs(chief, d, thrust, mass, **kw)
-        w, wd = jax.jvp(_hill_velocity_eci, (chief, d), (dc, dd))
-        return dd[:, 3:], w, wd
+        return (dd[:, 3:], *_hill_velocity_eci(chief, dc, d, dd))
 
     a0, w0, wd0 = node(chief0, d0)
     a1, w1, wd1 = node(chief1, d1)
