@@ -17,6 +17,14 @@ Each plant step (one control period dt of the inner "space" plant):
 ``emulated`` marks which deputies fly in the lab (mixed setups); the others are simulated only
 and are bitwise those of the inner plant. The inner plant is a constructor field (a plant never
 imports another plant) and is used only through the Plant interface.
+
+Certified envelope (state feedback): per lab substep of h s, in the lab frame scaled by
+1/scale. The quadrotor's exact ZOH model has a(t) = u + (a_0 - u) exp(-t/lag), between a_0 and
+the held command u, so |v'| <= F + drag V with F = max(|a_0|, |u|) + |gust|, V = |v_0| + F h,
+and |v''| <= |u - a_0|/lag + drag |v'|; simulated deputies (and ideal tracking) follow the
+cubic Hermite reference, whose acceleration is linear in time (its ends bound it) and whose
+jerk is constant. The fed-back state's jump at the tick end is a sample: the path is not
+continuous there (docs/sim_plant.md, "Certified limits between samples").
 """
 
 from __future__ import annotations

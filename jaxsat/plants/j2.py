@@ -6,6 +6,17 @@ absolute ECI state and each deputy an ECI offset from it, all float64, propagate
 RK4 substeps; Hill-frame thrust is rotated into ECI at every RK stage with the stage chief state.
 One ``step`` is one policy tick of ``jaxsat.plants.timing.Timing`` (jitter, latency, zero-order
 hold).
+
+Certified envelope: per RK4 substep of h s, bounds of the exact ODE flow from each of its two
+nodes over the half substep on that node's side (RK4's truncation error is not in the bound).
+Distances use the ECI offsets d (|d| is the Hill distance). The chief stays above
+r_lo = |r_c| - |v_c| h - g(|r_c|/2) h^2/2 (|g(r)| <= mu/r^2 (1 + 6 J2 (R_E/r)^2)); a deputy
+claimed within P = |d| + |d'| h + 1 m has |d''| <= A = L P + |u|/m, L = mu/rho^3 (2 + 84 J2
+(R_E/rho)^2) the gravity Jacobian's norm at rho = r_lo - P (the claim closes when A h^2/2 <
+1 m), and the jerk |d^(3)| <= L V + 2 L v_c + Omega_f |u|/m. The speed is |w|, w = d' - omega x d;
+w' at the nodes is exact and |w''| <= |d^(3)| + |omega''| P + 2 |omega'| V + |omega| A with the
+chief's |omega| <= v/r, |omega'| <= g/r + 2 v^2/r^2, |omega''| <= 7 g v/r^2 + L v/r + 10 v^3/r^3
+(docs/sim_plant.md, "Certified limits between samples").
 """
 
 from __future__ import annotations
