@@ -13,6 +13,7 @@ from jaxsat.activity import doing
 from jaxsat.bounds import check_sweep_bounds
 from jaxsat.experiment import METRICS
 from jaxsat.identity import DEFAULT_POLICY_NAME
+from jaxsat.metrics import NOT_APPLICABLE
 from jaxsat.sweep.design import DEFAULT_CHUNK, SweepDesign, load_design
 from jaxsat.sweep.figure import runs_label, summary_figure
 from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
@@ -133,8 +134,9 @@ def main(args) -> int:
 
 
 def not_applicable(metric: str, v: np.ndarray) -> np.ndarray:
-    """Values that mean "not applicable" rather than failed: a lone agent's separation (inf)."""
-    if metric == "min_separation_m":
+    """Values that mean "not applicable" rather than failed: a lone agent's separations (+inf;
+    ``jaxsat.metrics.NOT_APPLICABLE``)."""
+    if metric in NOT_APPLICABLE:
         return np.isposinf(v)
     return np.zeros(v.shape, bool)
 
