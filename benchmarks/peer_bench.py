@@ -21,6 +21,15 @@ crash): the start state, the actions, and per step the deputy's float64 state, t
 observation, the reward, terminated, truncated and the status. multidocking-trace: the same
 for the PettingZoo ``MultiDockingEnv`` (--agents deputies; actions (agents, 3) per step).
 Prints one JSON line. Uses only the peer's own packages and numpy.
+
+    .benchvenvs/sas/bin/python benchmarks/peer_bench.py inspection-trace --seeds 50 --steps 200
+    .benchvenvs/sas/bin/python benchmarks/peer_bench.py inspection-env [--weighted]
+
+inspection-trace (--weighted: ``WeightedInspection-v0``): as docking-trace for
+``Inspection-v0``, with the global ``np.random`` (the peer's k-means draws) seeded with s too;
+--near places the deputy 16-40 m out, closing at 0.1-0.4 m/s. Per run also the Sun angle (and
+the priority vector) of the reset and per step the inspected count (and weight).
+inspection-env: env steps/s of ``Inspection-v0`` (or the weighted one) as docking-env.
 """
 
 from __future__ import annotations
@@ -230,6 +239,84 @@ def multidocking_trace(
     return {"versions": versions, "python": sys.version.split()[0], "runs": runs}
 
 
+def _inspection_env(weighted: bool):
+    import gymnasium
+    import safe_autonomy_sims.gym  # noqa: F401  (registers the gym ids)
+
+    return gymnasium.make("WeightedInspection-v0" if weighted else "Inspection-v0").unwrapped
+
+
+def inspection_env(seconds: float, repeats: int, weighted: bool = False) -> dict:
+    env = _inspection_env(weighted)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+
+    def chunk():
+        for _ in range(10):
+            _, _, term, trunc, _ = env.step(env.action_space.sample())
+            if term or trunc:
+                env.reset()
+        return 10
+
+    what = "WeightedInspection-v0" if weighted else "Inspection-v0"
+    return _measure(chunk, seconds, repeats, "safe-autonomy-sims 4.2.3", f"{what} steps/s")
+
+
+def inspection_trace(seeds: int, steps: int, scale: float, near: bool, weighted: bool) -> dict:
+    import importlib.metadata
+
+    env = _inspection_env(weighted)
+    runs = []
+    for seed in range(seeds):
+        np.random.seed(seed)  # noqa: NPY002  (the peer's k-means draws use the global one)
+        env.reset(seed=seed)
+        rng = np.random.default_rng(10_000 + seed)
+        if near:  # 16-40 m out along the reset's direction, closing at 0.1-0.4 m/s
+            e = env.deputy.position / np.linalg.norm(env.deputy.position)
+            d, v = rng.uniform(16.0, 40.0), rng.uniform(0.1, 0.4)
+            env.deputy.state = np.concatenate([d * e, -v * e])
+            pts = env.chief.inspection_points
+            for p in pts.points.values():  # the reset's inspection, from the new start
+                p.inspected, p.inspector = False, None
+            env.deputy.camera.state = np.concatenate(
+                [env.deputy.position, env.deputy.velocity, env.deputy.orientation,
+                 env.deputy.angular_velocity]
+            )  # fmt: skip
+            env.simulator._update_inspected()
+            pts.clusters = None
+        pts = env.chief.inspection_points
+        start = env.deputy.state.tolist()
+        run = {"seed": seed, "start": start, "sun": env.sun.theta}
+        run["count0"] = pts.get_num_points_inspected()
+        if weighted:
+            run["priority"] = np.asarray(pts.priority_vector, np.float64).tolist()
+        acts, states, obs, rew, term, trunc, count, weight = [], [], [], [], [], [], [], []
+        status = "Running"
+        for _ in range(steps):
+            a = (scale * rng.uniform(-1.0, 1.0, 3)).astype(np.float32)
+            o, r, te, tr, info = env.step(a)
+            acts.append(a.tolist())
+            states.append(env.deputy.state.tolist())
+            obs.append(np.asarray(o, np.float64).tolist())
+            rew.append(float(r))
+            term.append(bool(te))
+            trunc.append(bool(tr))
+            count.append(pts.get_num_points_inspected())
+            weight.append(float(pts.get_total_weight_inspected()))
+            status = info["status"]
+            if te or tr:
+                break
+        run.update(actions=acts, states=states, obs=obs, reward=rew, terminated=term)
+        run.update(truncated=trunc, count=count, weight=weight)
+        run["status"] = status if (term[-1] or trunc[-1]) else "Running"
+        runs.append(run)
+    versions = {
+        k: importlib.metadata.version(k)
+        for k in ("safe-autonomy-sims", "safe-autonomy-simulation", "scikit-learn", "numpy")
+    }
+    return {"versions": versions, "python": sys.version.split()[0], "runs": runs}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument(
@@ -240,8 +327,11 @@ def main(argv=None) -> int:
             "rta-filter",
             "docking-trace",
             "multidocking-trace",
+            "inspection-trace",
+            "inspection-env",
         ],
     )
+    ap.add_argument("--weighted", action="store_true", help="inspection: the weighted task")
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=50)
@@ -252,6 +342,13 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.which == "docking-trace":
         print(json.dumps(docking_trace(a.seeds, a.steps, a.action_scale, a.near)))
+        return 0
+    if a.which == "inspection-trace":
+        out = inspection_trace(a.seeds, a.steps, a.action_scale, a.near, a.weighted)
+        print(json.dumps(out))
+        return 0
+    if a.which == "inspection-env":
+        print(json.dumps(inspection_env(a.seconds, a.repeats, a.weighted)))
         return 0
     if a.which == "multidocking-trace":
         out = multidocking_trace(a.seeds, a.steps, a.action_scale, a.near, a.agents)

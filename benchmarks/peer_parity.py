@@ -174,6 +174,111 @@ def _episode_done(env, starts, actions):
     return jax.jit(jax.vmap(one))(jnp.asarray(starts, env.params.dtype), jnp.asarray(actions))
 
 
+INSPECTION_FAMILIES = {"uniform": (1.0, False), "small": (0.1, False), "near": (0.05, True)}
+
+
+def peer_inspection_trace(py, seeds, steps, scale, near, weighted, cache: Path | None) -> dict:
+    """The peer's inspection trace (``peer_bench.py inspection-trace``), kept in cache (a
+    folder) and reused from there when present."""
+    tag = "inspection" + ("-weighted" if weighted else "") + f"-{seeds}x{steps}-{scale}"
+    tag += "-near" if near else ""
+    if cache is not None and (cache / f"{tag}.json").is_file():
+        return json.loads((cache / f"{tag}.json").read_text())
+    cmd = [str(py), str(HERE / "peer_bench.py"), "inspection-trace", "--seeds", str(seeds)]
+    cmd += ["--steps", str(steps), "--action-scale", str(scale)]
+    cmd += (["--near"] if near else []) + (["--weighted"] if weighted else [])
+    p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if p.returncode:
+        raise SystemExit(f"peer trace failed: {p.stderr.strip()[-400:]}")
+    line = p.stdout.strip().splitlines()[-1]
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+        (cache / f"{tag}.json").write_text(line)
+    return json.loads(line)
+
+
+def compare_inspection(env, trace: dict, steps: int) -> dict:
+    """Inspection traces against ``make("inspection" | "weighted-inspection",
+    peer_compatible=True)``: states, rewards, inspected counts (and weights) every step, the
+    observation's first 8 numbers (state, Sun angle, count), the k-means direction (reported,
+    not bounded: the peer's first clustering starts from identical centres and breaks the
+    ties by rounding), end step and status."""
+    runs = trace["runs"]
+    S, weighted = len(runs), env.weighted
+    dt = env.params.dtype
+    starts = jnp.asarray(np.array([r["start"] for r in runs]), dt)
+    sun = jnp.asarray(np.array([r["sun"] for r in runs]), dt)
+    pv = jnp.asarray(np.array([r.get("priority", [1.0, 0.0, 0.0]) for r in runs]), dt)
+    actions = np.zeros((S, steps, 3), np.float32)
+    for i, r in enumerate(runs):
+        actions[i, : len(r["actions"])] = r["actions"]
+
+    def one(start, a0, p0, acts, key):
+        s0 = env.reset_to(start, a0, p0, key) if weighted else env.reset_to(start, a0, key)
+
+        def body(s, a):
+            s = env.step(s, a)
+            st = s.pipeline_state
+            w = jnp.sum(st.weights * st.inspected)
+            out = (env.plant.true_state(st.plant)[0], s.obs, s.reward, s.info["terminated"])
+            return s, out + (s.info["truncated"], s.info["status"], s.info["inspected"], w)
+
+        return s0.info["inspected"], jax.lax.scan(body, s0, acts)[1]
+
+    t0 = time.perf_counter()
+    keys = jax.random.split(jax.random.PRNGKey(0), S)
+    count0, out = jax.jit(jax.vmap(one))(starts, sun, pv, jnp.asarray(actions, dt), keys)
+    count0 = np.asarray(count0)
+    states, obs, rew, term, trunc, status, count, weight = (np.asarray(x) for x in out)
+    worst = {"position_m": 0.0, "velocity_m_s": 0.0, "reward": 0.0, "obs_state_sun_count": 0.0}
+    if weighted:
+        worst["weight"] = worst["obs_priority_weight"] = 0.0
+    end_ok = status_ok = count_ok = 0
+    dirs = dirs_ok = 0
+    ends = {}
+    for i, r in enumerate(runs):
+        k = len(r["actions"])
+        ps, po = np.array(r["states"]), np.array(r["obs"])
+        worst["position_m"] = max(
+            worst["position_m"], float(np.abs(states[i, :k, :3] - ps[:, :3]).max())
+        )
+        worst["velocity_m_s"] = max(
+            worst["velocity_m_s"], float(np.abs(states[i, :k, 3:] - ps[:, 3:]).max())
+        )
+        worst["reward"] = max(
+            worst["reward"], float(np.abs(rew[i, :k] - np.array(r["reward"])).max())
+        )
+        worst["obs_state_sun_count"] = max(
+            worst["obs_state_sun_count"], float(np.abs(obs[i, :k, :8] - po[:, :8]).max())
+        )
+        if weighted:
+            worst["weight"] = max(worst["weight"], float(np.abs(weight[i, :k] - r["weight"]).max()))
+            worst["obs_priority_weight"] = max(
+                worst["obs_priority_weight"], float(np.abs(obs[i, :k, 11:15] - po[:, 11:15]).max())
+            )
+        count_ok += bool(count0[i] == r["count0"] and (count[i, :k] == r["count"]).all())
+        dirs += k
+        dirs_ok += int((np.abs(obs[i, :k, 8:11] - po[:, 8:11]).max(-1) < 1e-3).sum())
+        done = (term[i] > 0) | (trunc[i] > 0)
+        j_end = int(np.argmax(done)) + 1 if done.any() else None
+        end_ok += j_end == (k if (r["terminated"][-1] or r["truncated"][-1]) else None)
+        same = STATUS_NAMES[int(status[i, k - 1])] == r["status"]
+        same &= bool(term[i, k - 1]) == r["terminated"][-1]
+        status_ok += same & (bool(trunc[i, k - 1]) == r["truncated"][-1])
+        ends[r["status"]] = ends.get(r["status"], 0) + 1
+    return {
+        "episodes": S,
+        "steps_compared": int(sum(len(r["actions"]) for r in runs)),
+        "end_statuses": ends,
+        "worst": worst,
+        "inspected_counts_agree": count_ok,
+        "end_step_agree": end_ok,
+        "end_status_agree": status_ok,
+        "kmeans_direction_within_1e-3": dirs_ok / max(dirs, 1),
+        "jaxsat_seconds": time.perf_counter() - t0,
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -182,6 +287,15 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     ap.add_argument("--json", type=Path, default=None, help="also write the result here")
+    ap.add_argument(
+        "--tasks",
+        nargs="+",
+        choices=["docking", "multi-docking", "inspection", "weighted-inspection"],
+        default=["docking", "multi-docking", "inspection", "weighted-inspection"],
+    )
+    ap.add_argument(
+        "--traces", type=Path, default=None, help="keep the peer's inspection traces here"
+    )
     a = ap.parse_args(argv)
     if a.dtype == "float64":
         jax.config.update("jax_enable_x64", True)
@@ -192,7 +306,7 @@ def main(argv=None) -> int:
     env = make("docking", peer_compatible=True, dtype=a.dtype)
     res = {"dtype": a.dtype, "seeds": a.seeds, "steps": a.steps, "families": {}}
     ok = True
-    for name, (scale, near) in FAMILIES.items():
+    for name, (scale, near) in FAMILIES.items() if "docking" in a.tasks else ():
         trace = peer_trace(py, a.seeds, a.steps, scale, near)
         res["peer"] = {"versions": trace["versions"], "python": trace["python"]}
         c = compare(env, trace, a.steps)
@@ -201,13 +315,29 @@ def main(argv=None) -> int:
         ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
         print(f"{name:>8}: {json.dumps(c)}", file=sys.stderr)
     multi = make("multi-docking", peer_compatible=True, num_deputies=2, dtype=a.dtype)
-    for name, (scale, near) in FAMILIES.items():
+    for name, (scale, near) in FAMILIES.items() if "multi-docking" in a.tasks else ():
         trace = peer_trace(py, a.seeds, a.steps, scale, near, multi=True)
         c = compare_multi(multi, trace, a.steps)
         res["families"]["multi-" + name] = c
         ok &= all(c["worst"][k] <= b for k, b in BOUNDS.items())
         ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
         print(f"multi-{name:>8}: {json.dumps(c)}", file=sys.stderr)
+    for task in ("inspection", "weighted-inspection"):
+        if task not in a.tasks:
+            continue
+        ienv = make(task, peer_compatible=True, dtype=a.dtype)
+        for name, (scale, near) in INSPECTION_FAMILIES.items():
+            trace = peer_inspection_trace(
+                py, a.seeds, a.steps, scale, near, ienv.weighted, a.traces
+            )
+            res["peer"] = {"versions": trace["versions"], "python": trace["python"]}
+            c = compare_inspection(ienv, trace, a.steps)
+            res["families"][f"{task}-{name}"] = c
+            ok &= all(c["worst"][k] <= b for k, b in BOUNDS.items())
+            ok &= c["worst"]["obs_state_sun_count"] <= 1e-3
+            ok &= c["end_step_agree"] == c["end_status_agree"] == c["episodes"]
+            ok &= c["inspected_counts_agree"] == c["episodes"]
+            print(f"{task}-{name}: {json.dumps(c)}", file=sys.stderr)
     res["machine"] = {"cpu": _cpu(), "load": _load(), "python": platform.python_version()}
     res["jax"] = jax.__version__
     res["pass"] = bool(ok)

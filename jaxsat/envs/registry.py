@@ -21,6 +21,12 @@ from typing import Any
 from brax.envs.base import Env
 
 from jaxsat.envs.docking import DockingEnv, DockingParams
+from jaxsat.envs.inspection import (
+    InspectionEnv,
+    InspectionTaskParams,
+    WeightedInspectionEnv,
+    WeightedInspectionParams,
+)
 from jaxsat.envs.multidocking import MultiDockingEnv, MultiDockingParams
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
 
@@ -54,6 +60,18 @@ TASKS: dict[str, Task] = {
         "N-deputy CW docking with deputy collisions, safe-autonomy-sims MultiDocking-v0",
         MultiDockingParams,
         MultiDockingEnv,
+    ),
+    "inspection": Task(
+        "translational inspection of 100 points, safe-autonomy-sims 4.2.3 Inspection-v0",
+        InspectionTaskParams,
+        InspectionEnv,
+        "jaxsat/Inspection-v0",
+    ),
+    "weighted-inspection": Task(
+        "weighted inspection (priority vector), safe-autonomy-sims WeightedInspection-v0",
+        WeightedInspectionParams,
+        WeightedInspectionEnv,
+        "jaxsat/WeightedInspection-v0",
     ),
 }
 TASK_NAMES = tuple(TASKS)

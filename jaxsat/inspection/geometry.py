@@ -11,20 +11,18 @@
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 from jaxsat.constants import ACCEPTANCE_RADIUS, WAYPOINT_TIMEOUT
+from jaxsat.envs.inspection import fibonacci_directions
 from jaxsat.params import config
 from jaxsat.validation import check_positive, check_range
 
 __all__ = [
     "InspectionParams",
     "PlannerView",
-    "fibonacci_directions",
     "inspection_points",
     "inspection_graph",
     "draw_geometry",
@@ -117,15 +115,6 @@ class PlannerView:
     adjacency: jax.Array
     t: jax.Array
     horizon: jax.Array
-
-
-def fibonacci_directions(n: int, dtype=jnp.float32) -> jax.Array:
-    """n unit vectors of the Fibonacci (golden-angle) lattice on the sphere (n, 3)."""
-    i = jnp.arange(n, dtype=dtype) + 0.5
-    polar = jnp.arccos(1.0 - 2.0 * i / n)
-    azim = math.pi * (1.0 + math.sqrt(5.0)) * i
-    s = jnp.sin(polar)
-    return jnp.stack([jnp.cos(azim) * s, jnp.sin(azim) * s, jnp.cos(polar)], axis=-1)
 
 
 def inspection_points(n_points: int, semi_axes, dtype=jnp.float32) -> jax.Array:
