@@ -1,6 +1,7 @@
 """PettingZoo parallel API over the multi-agent tasks (``pettingzoo`` is an optional dependency).
 
     env = parallel_env("multi-docking", num_deputies=3, render_mode="rgb_array")
+    env = parallel_env("multi-inspection", num_deputies=2)   # shared point pool
     obs, infos = env.reset(seed=0)                # {"deputy_0": (8,) float32, ...}
     actions = {a: env.action_space(a).sample() for a in env.agents}
     obs, rewards, terms, truncs, infos = env.step(actions)
@@ -8,7 +9,8 @@
 Agents are ``deputy_0`` .. ``deputy_{N-1}``; each observes and acts as in the single-deputy task.
 An agent leaves ``agents`` when it terminates or truncates (a docked deputy, by default, while
 the others go on; every agent when the episode ends). ``reset(seed=s)`` is reproducible;
-``reset(options={"deputies": (N, 6)})`` starts from given states (m, m/s, validated); other
+``reset(options={"deputies": (N, 6)})`` starts from given states (m, m/s, validated;
+multi-inspection: plus ``"sun_angle"``, rad; the task's ``start_from_options``); other
 option keys are ignored, as the PettingZoo API test requires (``pettingzoo.test.parallel_api_test``
 resets with ``options={"options": 1}``).
 """
@@ -64,12 +66,11 @@ class JaxsatParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        starts = None
+        args = None
         if options and "deputies" in options:  # other keys are ignored (module docstring)
-            starts = self.env.params.check_deputies(options["deputies"], "reset option")
-            starts = starts.astype(self.env.params.dtype)
+            args = self.env.start_from_options(options)
         key = jax.random.PRNGKey(int(self._rng.integers(0, 2**31 - 1)))
-        self._state = self._reset(key) if starts is None else self._reset_to(starts, key)
+        self._state = self._reset(key) if args is None else self._reset_to(*args, key)
         self.agents = list(self.possible_agents)
         host = jax.device_get(self._state)
         obs = {a: np.asarray(host.obs[i], np.float32) for i, a in enumerate(self.agents)}

@@ -292,3 +292,28 @@ def test_gym_ids_pass_the_env_checker(gid):
     np.testing.assert_allclose(obs[:6], x, rtol=1e-6)
     assert obs[6] == pytest.approx(1.0) and info["status"] == "Running"
     assert env.render().shape == (160, 320, 3)
+
+
+def test_multi_inspection_shares_points_and_ends_on_collision():
+    from pettingzoo.test import parallel_api_test
+
+    from jaxsat.pettingzoo import parallel_env
+
+    penv = parallel_env("multi-inspection", num_deputies=2, render_mode="rgb_array")
+    parallel_api_test(penv, num_cycles=3)
+    env = penv.env
+    # two deputies on opposite sides: the pool holds what either sees
+    starts = np.array([[60.0, 0, 0, 0, 0, 0], [-60.0, 0, 0, 0, 0, 0]])
+    obs, _ = penv.reset(seed=0, options={"deputies": starts, "sun_angle": 0.0})
+    cams = jnp.asarray(starts[:, :3], jnp.float32)
+    sun = _sun(0.0).astype(jnp.float32)
+    each = [np.asarray(inspect(env.single.points, c, sun, 10.0, math.pi)) for c in cams]
+    assert each[0].sum() > 0 and not (each[0] == each[1]).all()
+    assert obs["deputy_0"][7] == obs["deputy_1"][7] == (each[0] | each[1]).sum()
+    # 5 m apart: a collision ends the episode for both, -1 each
+    starts = np.array([[60.0, 0, 0, 0, 0, 0], [60.0, 5.0, 0, 0, 0, 0]])
+    penv.reset(seed=0, options={"deputies": starts, "sun_angle": 0.0})
+    _, rew, term, _, infos = penv.step({a: np.zeros(3, np.float32) for a in penv.agents})
+    assert all(term.values()) and not penv.agents
+    assert all(i["status"] == "Collision" for i in infos.values())
+    assert all(i["reward_components"]["collision"] == -1.0 for i in infos.values())

@@ -289,14 +289,15 @@ def kmeans(points, cand, centers, k_prev, key, max_iter: int):
     K = centers.shape[0]
     m = jnp.sum(cand)
     k = jnp.minimum((m + 9) // 10, K).astype(jnp.int32)
-    order = jnp.argsort(~cand, stable=True)  # candidate indices first, in point order
-    cpts = points[order]  # cpts[j]: the j-th candidate
     slot = jnp.arange(K)
     draw = jax.random.randint(key, (K,), 0, jnp.maximum(k_prev, 1))
+    # the draw-th candidate in point order (the peer's list of candidates)
+    pick = jnp.searchsorted(jnp.cumsum(cand), draw + 1)
+    cpts = points[jnp.clip(pick, 0, P - 1)]
     init = jnp.where(
         (k_prev == 0)[None, None] | (slot[:, None] >= k),
         0.0,
-        jnp.where((slot < k_prev)[:, None], centers, cpts[draw]),
+        jnp.where((slot < k_prev)[:, None], centers, cpts),
     ).astype(dt)
     active = slot < k
     w = cand.astype(dt)
@@ -315,9 +316,9 @@ def kmeans(points, cand, centers, k_prev, key, max_iter: int):
         # empty active clusters take the farthest candidates (sklearn _relocate_empty_clusters)
         empty = active & (counts == 0)
         dist = jnp.where(cand, jnp.min(d2, -1), -jnp.inf)
-        far = jnp.argsort(-dist, stable=True)
+        _, far = jax.lax.top_k(dist, K)  # the K farthest, farthest first (ties: lower index)
         rank = jnp.cumsum(empty) - 1
-        fidx = far[jnp.clip(rank, 0, P - 1)]  # (K,) the far point of each empty cluster
+        fidx = far[jnp.clip(rank, 0, K - 1)]  # (K,) the far point of each empty cluster
         fx = points[fidx] * empty[:, None]
         lose = jax.nn.one_hot(labels[fidx], K, dtype=dt) * empty[:, None].astype(dt)  # (K, K)
         sums = jnp.where(empty[:, None], fx, sums - lose.T @ fx)
@@ -469,6 +470,11 @@ class InspectionEnv(Env):
         k_start, k_loop = jax.random.split(rng)
         deputy, sun = self.start_from_uniform(jax.random.uniform(k_start, (7,), self._dtype))
         return self.reset_to(deputy, sun, k_loop)
+
+    def reset_from_uniform(self, u: jax.Array, key: jax.Array) -> State:
+        """Episode from ``start_from_uniform(u)`` (``FreshAutoResetWrapper``'s fresh
+        episodes)."""
+        return self.reset_to(*self.start_from_uniform(u), key)
 
     def reset_to(self, deputy, sun_angle, key) -> State:
         """Episode from a start [x, y, z, vx, vy, vz] (6,) m, m/s and the Sun angle () rad

@@ -147,6 +147,12 @@ class MultiDockingEnv(Env):
         metrics = {"success": zero, "collision": zero}
         return State(ms, obs, zeros, zero, metrics, info)
 
+    def start_from_options(self, options) -> tuple[np.ndarray]:
+        """reset(options={"deputies": (N, 6)}) (m, m/s) -> reset_to's (deputies,), validated
+        (``MultiDockingParams.check_deputies``)."""
+        starts = self.params.check_deputies(options["deputies"], "reset option")
+        return (starts.astype(self.params.dtype),)
+
     def step(self, state: State, action: jax.Array) -> State:
         p, dt = self.params, self._dtype
         ms: MultiDockingState = state.pipeline_state

@@ -4,6 +4,8 @@
     env = make("docking", peer_compatible=True)        # step for step the peer's
     env = make("waypoint", success_radius=15.0)        # the paper's low-level task
     env = make("multi-docking", num_deputies=3)        # PettingZoo: jaxsat.pettingzoo
+    env = make("inspection")                           # safe-autonomy-sims Inspection-v0
+    env = make("multi-inspection", num_deputies=3)     # shared point pool, PettingZoo
 
 ``params`` are the fields of the task's parameter dataclass (validated there). Adding a task:
 its module in ``jaxsat/envs/`` plus one entry in ``TASKS``; a ``gym_id`` makes it a gymnasium
@@ -27,6 +29,7 @@ from jaxsat.envs.inspection import (
     WeightedInspectionEnv,
     WeightedInspectionParams,
 )
+from jaxsat.envs.multi_inspection import MultiInspectionEnv, MultiInspectionParams
 from jaxsat.envs.multidocking import MultiDockingEnv, MultiDockingParams
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
 
@@ -72,6 +75,11 @@ TASKS: dict[str, Task] = {
         WeightedInspectionParams,
         WeightedInspectionEnv,
         "jaxsat/WeightedInspection-v0",
+    ),
+    "multi-inspection": Task(
+        "N-deputy inspection of one shared point pool, deputy collision 10 m",
+        MultiInspectionParams,
+        MultiInspectionEnv,
     ),
 }
 TASK_NAMES = tuple(TASKS)
