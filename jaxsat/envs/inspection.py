@@ -309,25 +309,27 @@ def kmeans(points, cand, centers, k_prev, key, max_iter: int):
     def lloyd(c):
         d2 = jnp.sum((points[:, None] - c[None]) ** 2, -1)
         d2 = jnp.where(active[None], d2, jnp.inf)
-        labels = jnp.argmin(d2, -1)
-        one = jax.nn.one_hot(labels, K, dtype=dt) * w[:, None]
+        mn = jnp.min(d2, -1)
+        # labels as one-hot (P, K): the first nearest centre (argmin's; a variadic reduce is
+        # slow on CPU)
+        eq = d2 <= mn[:, None]
+        first = eq & (jnp.cumsum(eq, -1) == 1) & cand[:, None]
+        one = first.astype(dt)
         counts = jnp.sum(one, 0)
         sums = one.T @ points
         # empty active clusters take the farthest candidates (sklearn _relocate_empty_clusters)
         empty = active & (counts == 0)
-        dist = jnp.where(cand, jnp.min(d2, -1), -jnp.inf)
+        dist = jnp.where(cand, mn, -jnp.inf)
         _, far = jax.lax.top_k(dist, K)  # the K farthest, farthest first (ties: lower index)
         rank = jnp.cumsum(empty) - 1
         fidx = far[jnp.clip(rank, 0, K - 1)]  # (K,) the far point of each empty cluster
         fx = points[fidx] * empty[:, None]
-        lose = jax.nn.one_hot(labels[fidx], K, dtype=dt) * empty[:, None].astype(dt)  # (K, K)
+        lose = one[fidx] * empty[:, None].astype(dt)  # (K, K): empty cluster <- old cluster
         sums = jnp.where(empty[:, None], fx, sums - lose.T @ fx)
         counts = jnp.where(empty, 1.0, counts - jnp.sum(lose, 0))
-        new = jnp.where(
-            (counts > 0)[:, None], sums / jnp.where(counts > 0, counts, 1.0)[:, None], sums
-        )
-        new = jnp.where(active[:, None], new, c)
-        return new, jnp.where(cand, labels, -1).astype(jnp.int32)
+        safe = jnp.where(counts > 0, counts, 1.0)[:, None]
+        new = jnp.where((counts > 0)[:, None], sums / safe, sums)
+        return jnp.where(active[:, None], new, c), first
 
     def cond(s):
         i, _, _, stop = s
@@ -340,7 +342,7 @@ def kmeans(points, cand, centers, k_prev, key, max_iter: int):
         stop = jnp.all(labels == labels_old) | (shift <= tol)
         return i + 1, new, labels, stop
 
-    labels0 = jnp.full(P, -2, jnp.int32)
+    labels0 = jnp.ones((P, K), bool)  # matches no labelling: no strict stop at the first
     _, c, _, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), init, labels0, m == 0))
     keep = m == 0  # no candidate: the clusters stay as they were
     return jnp.where(keep, centers, c), jnp.where(keep, k_prev, k)
