@@ -1,6 +1,7 @@
 """Step-for-step parity of jaxsat's docking (peer_compatible=True) with safe-autonomy-sims.
 
     python benchmarks/peer_parity.py [--seeds 50] [--steps 200] [--dtype float32]
+                                     [--tasks ...] [--traces DIR] [--json OUT]
 
 Installs safe-autonomy-sims 4.2.3 into .benchvenvs/sas once (as ``benchmarks/run.py --peers``:
 safe-autonomy-simulation 2.2.1 and its dependencies, then the sims package with --no-deps; it
@@ -16,6 +17,14 @@ reward difference, and whether every end step and end status agree. The same thr
 then run on the peer's PettingZoo ``MultiDockingEnv`` (2 deputies) against
 ``make("multi-docking", peer_compatible=True, num_deputies=2)``. Exit status 1 when a bound
 fails (positions 1e-3 m, velocities 1e-5 m/s, rewards 1e-4).
+
+--tasks picks among docking, multi-docking, inspection and weighted-inspection (default: all).
+The inspection tasks run three families on ``peer_bench.py inspection-trace`` against
+``make("inspection" | "weighted-inspection", peer_compatible=True)``: full-range actions,
+actions x 0.1, and starts 16-40 m out closing (x 0.05); besides the bounds above the inspected
+counts must agree at reset and every step, the observation's first 8 numbers within 1e-3 (the
+k-means direction is reported, not bounded). --traces DIR keeps the peer's inspection traces
+(minutes of peer time each) and reuses them.
 """
 
 from __future__ import annotations
