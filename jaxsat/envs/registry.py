@@ -4,6 +4,8 @@
     env = make("docking", peer_compatible=True)        # step for step the peer's
     env = make("waypoint", success_radius=15.0)        # the paper's low-level task
     env = make("multi-docking", num_deputies=3)        # PettingZoo: jaxsat.pettingzoo
+    env = make("inspection")                           # safe-autonomy-sims Inspection-v0
+    env = make("multi-inspection", num_deputies=3)     # shared point pool, PettingZoo
 
 ``params`` are the fields of the task's parameter dataclass (validated there). Adding a task:
 its module in ``jaxsat/envs/`` plus one entry in ``TASKS``; a ``gym_id`` makes it a gymnasium
@@ -21,6 +23,13 @@ from typing import Any
 from brax.envs.base import Env
 
 from jaxsat.envs.docking import DockingEnv, DockingParams
+from jaxsat.envs.inspection import (
+    InspectionEnv,
+    InspectionTaskParams,
+    WeightedInspectionEnv,
+    WeightedInspectionParams,
+)
+from jaxsat.envs.multi_inspection import MultiInspectionEnv, MultiInspectionParams
 from jaxsat.envs.multidocking import MultiDockingEnv, MultiDockingParams
 from jaxsat.envs.waypoint import WaypointEnv, WaypointParams
 
@@ -54,6 +63,23 @@ TASKS: dict[str, Task] = {
         "N-deputy CW docking with deputy collisions, safe-autonomy-sims MultiDocking-v0",
         MultiDockingParams,
         MultiDockingEnv,
+    ),
+    "inspection": Task(
+        "translational inspection of 100 points, safe-autonomy-sims 4.2.3 Inspection-v0",
+        InspectionTaskParams,
+        InspectionEnv,
+        "jaxsat/Inspection-v0",
+    ),
+    "weighted-inspection": Task(
+        "weighted inspection (priority vector), safe-autonomy-sims WeightedInspection-v0",
+        WeightedInspectionParams,
+        WeightedInspectionEnv,
+        "jaxsat/WeightedInspection-v0",
+    ),
+    "multi-inspection": Task(
+        "N-deputy inspection of one shared point pool, deputy collision 10 m",
+        MultiInspectionParams,
+        MultiInspectionEnv,
     ),
 }
 TASK_NAMES = tuple(TASKS)
