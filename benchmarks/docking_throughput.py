@@ -41,8 +41,8 @@ from run import ROOT, ensure_peer
 
 from jaxsat.envs import make
 from jaxsat.envs.sampling import hash_uniform
+from jaxsat.envs.wrappers import replace_done
 from jaxsat.gym import TaskGymEnv
-from jaxsat.loop import tree_where
 
 HERE = Path(__file__).resolve().parent
 
@@ -54,13 +54,16 @@ def batched_runner(n_envs: int, steps: int, deputies: int = 0, task: str = "dock
     one = env.single if deputies else env
     shape = (deputies, 3) if deputies else (3,)
     ids = jnp.arange(n_envs, dtype=jnp.uint32)
+    # fresh episodes made per step: as training's auto-reset does (FreshAutoResetWrapper)
+    frac = getattr(one, "reset_budget_fraction", None)
+    budget = None if frac is None else max(1, int(n_envs * frac))
     key0 = jax.random.PRNGKey(0)  # the CW plant is deterministic: the loop key is unused
 
     def fresh(seed, count):
         if not deputies:  # one key for every episode (inspection: its k-means draws)
             u = hash_uniform(seed, count, env.uniforms_per_episode)
             return jax.vmap(env.reset_from_uniform, in_axes=(0, None))(u, key0)
-        u = hash_uniform(seed, count, 6 * deputies).reshape((n_envs, deputies, 6))
+        u = hash_uniform(seed, count, 6 * deputies).reshape((count.shape[0], deputies, 6))
         starts = jax.vmap(jax.vmap(one.start_from_uniform))(u)
         return jax.vmap(env.reset_to, in_axes=(0, None))(starts, key0)
 
@@ -77,7 +80,7 @@ def batched_runner(n_envs: int, steps: int, deputies: int = 0, task: str = "dock
             s = jax.vmap(env.step)(s, a)
             done = s.done > 0
             count = count + done.astype(jnp.uint32)
-            s2 = tree_where(done, fresh(seeds, count), s)
+            s2 = replace_done(done, lambda rows: fresh(seeds[rows], count[rows]), s, budget)
             return (s2, count), (s.reward.sum(), done.sum())
 
         _, (r, d) = jax.lax.scan(body, (s, count), jnp.arange(steps, dtype=jnp.uint32))

@@ -347,3 +347,56 @@ def test_training_wrappers_reset_to_fresh_episodes():
     r = np.linalg.norm(fresh[:, :3], axis=1)
     assert (r >= 100.0).all() and (r <= 150.0).all()
     assert s.info["episode_count"].tolist() == [1] * 4
+
+
+@pytest.mark.parametrize("pattern", ["none", "one", "budget", "over", "all"])
+def test_replace_done_makes_only_the_done_rows(pattern):
+    """replace_done with a budget: the rows of the done envs replaced by fresh ones made for
+    those rows, every other row untouched, as the unbudgeted select (a numpy reference)."""
+    from jaxsat.envs.wrappers import replace_done
+
+    B, budget = 8, 3
+    done = {
+        "none": [0] * 8,
+        "one": [0, 0, 0, 0, 0, 1, 0, 0],
+        "budget": [1, 0, 0, 1, 0, 0, 0, 1],
+        "over": [1, 1, 0, 1, 0, 1, 0, 0],
+        "all": [1] * 8,
+    }[pattern]
+    done = np.asarray(done, np.float32)
+    cur = (np.arange(B * 2, dtype=np.float32).reshape(B, 2), -np.arange(B, dtype=np.int32))
+    made = []
+
+    def fresh(rows):
+        made.append(rows.shape[0])
+        return (100.0 + jnp.stack([rows, rows], -1).astype(jnp.float32), 1000 + rows)
+
+    got = jax.jit(lambda d: replace_done(d, fresh, cur, budget))(jnp.asarray(done))
+    want0 = np.where(done[:, None] > 0, 100.0 + np.arange(B)[:, None], cur[0])
+    want1 = np.where(done > 0, 1000 + np.arange(B), cur[1])
+    np.testing.assert_array_equal(np.asarray(got[0]), want0)
+    np.testing.assert_array_equal(np.asarray(got[1]), want1)
+    assert sorted(made) == [budget, B]  # the two branches: budget rows, or all B when over
+
+
+def test_budgeted_auto_reset_equals_the_full_one():
+    """FreshAutoResetWrapper with an env's reset_budget_fraction gives the states of the
+    unbudgeted wrapper, over steps with no env done and a step where all are (over budget)."""
+    from jaxsat.envs import wrap_for_training
+
+    def run(frac):
+        base = DockingEnv(DockingParams(max_time=3.0))
+        if frac is not None:
+            base.reset_budget_fraction = frac
+        env = wrap_for_training(base, episode_length=50)
+        s = env.reset(jax.random.split(jax.random.PRNGKey(0), 4))
+        step = jax.jit(env.step)
+        out = []
+        for t in range(7):
+            s = step(s, jnp.full((4, 3), 0.1 * (t % 3) - 0.1))
+            out.append((np.asarray(s.obs), np.asarray(s.done)))
+        return out
+
+    for (o1, d1), (o2, d2) in zip(run(None), run(0.25), strict=True):
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(d1, d2)

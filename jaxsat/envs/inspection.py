@@ -414,6 +414,10 @@ class InspectionEnv(Env):
     """brax Env of the translational inspection task (module docstring)."""
 
     weighted = False
+    #: a start runs the k-means from scratch (tens of Lloyd rounds, the cost of many steps):
+    #: auto-resets make at most this fraction of the batch's fresh episodes per step
+    #: (``jaxsat.envs.wrappers.replace_done``)
+    reset_budget_fraction = 1 / 32
     reward_terms = ("observed_points", "delta_v", "success", "crash", "out_of_bounds")
     metric_names = ("success", "crash", "out_of_bounds", "timeout", "inspected")
 

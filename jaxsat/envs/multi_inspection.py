@@ -74,6 +74,8 @@ class MultiInspectionParams(InspectionTaskParams):
 class MultiInspectionEnv(Env):
     """brax Env of the multi-agent inspection task (module docstring)."""
 
+    #: as InspectionEnv's: a start runs the k-means from scratch
+    reset_budget_fraction = 1 / 32
     reward_terms = ("observed_points", "delta_v", "success", "crash", "out_of_bounds", "collision")
 
     def __init__(self, params: MultiInspectionParams | None = None):

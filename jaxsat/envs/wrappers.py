@@ -13,7 +13,45 @@ from brax.envs.wrappers.training import EpisodeWrapper, VmapWrapper
 
 from jaxsat.envs.sampling import hash_uniform
 
-__all__ = ["FreshAutoResetWrapper", "TimeLimitEpisodeWrapper", "wrap_for_training"]
+__all__ = [
+    "FreshAutoResetWrapper",
+    "TimeLimitEpisodeWrapper",
+    "replace_done",
+    "wrap_for_training",
+]
+
+
+def replace_done(done, fresh, current, budget: int | None = None):
+    """``current`` (a pytree of (B, ...) rows) with each row where ``done`` (B,) is set replaced
+    by ``fresh(rows)`` (rows: (M,) int indices -> the same pytree with M rows).
+
+    budget None (or >= B): fresh(arange(B)) and a select, B new episodes per call. Else the
+    done rows are gathered into ``budget`` slots, only those are made and scattered back, with
+    all B made when more than ``budget`` are done (``lax.cond``; the same rows either way):
+    for envs whose reset costs many steps (inspection's k-means). Call it outside any vmap
+    over B (under a vmap the cond would run both branches)."""
+    B = done.shape[0]
+    hit = done > 0
+
+    def everything(_):
+        new = fresh(jnp.arange(B))
+
+        def pick(x, y):
+            d = jnp.reshape(hit, hit.shape + (1,) * (x.ndim - 1))
+            return jnp.where(d, x, y).astype(jnp.result_type(y))  # the state's dtype
+
+        return jax.tree.map(pick, new, current)
+
+    if budget is None or budget >= B:
+        return everything(None)
+
+    def compact(_):
+        rows = jnp.nonzero(hit, size=budget, fill_value=0)[0]
+        to = jnp.where(jnp.arange(budget) < jnp.sum(hit), rows, B)  # B: out of range, dropped
+        new = fresh(rows)
+        return jax.tree.map(lambda c, x: jnp.asarray(c).at[to].set(x, mode="drop"), current, new)
+
+    return jax.lax.cond(jnp.sum(hit) > budget, everything, compact, None)
 
 
 class TimeLimitEpisodeWrapper(EpisodeWrapper):
@@ -69,16 +107,21 @@ class FreshAutoResetWrapper(Wrapper):
         done = state.done
         count = state.info["episode_count"] + (done > 0).astype(jnp.uint32)
         seed = state.info["episode_seed"]
-        fresh = jax.vmap(self._fresh_episode)(seed, count)
 
-        def where_done(x, y):
-            d = jnp.reshape(done, done.shape + (1,) * (x.ndim - done.ndim))
-            return jnp.where(d > 0, x, y)
+        def fresh(rows):
+            new = jax.vmap(self._fresh_episode)(seed[rows], count[rows])
+            return new.pipeline_state, new.obs
 
-        pipeline_state = jax.tree.map(where_done, fresh.pipeline_state, state.pipeline_state)
-        obs = where_done(fresh.obs, state.obs)
+        budget = self._reset_budget(done.shape[0])
+        pipeline_state, obs = replace_done(done, fresh, (state.pipeline_state, state.obs), budget)
         state.info["episode_count"] = count
         return state.replace(pipeline_state=pipeline_state, obs=obs)
+
+    def _reset_budget(self, n_envs: int) -> int | None:
+        """Fresh episodes made per step: all n_envs, or for an env with a costly reset
+        (``reset_budget_fraction``) that fraction of them (``replace_done``)."""
+        frac = getattr(self.env.unwrapped, "reset_budget_fraction", None)
+        return None if frac is None else max(1, int(n_envs * frac))
 
     def _fresh_episode(self, seed, count) -> State:
         base = self.env.unwrapped
