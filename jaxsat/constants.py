@@ -65,3 +65,7 @@ POSITION_BOUND = 1500.0  #: m, the box every start and goal lies in (training: o
 # --- the RTA filter: one spelling in every command, config and file -----------------------------
 RTA_PRESET_NAMES = ("pure", "default", "robust")  #: the paper's filter, ours, the robust one
 RTA_SETTINGS = ("off", *RTA_PRESET_NAMES)  #: "off" (no filter) or a preset
+
+# --- tasks -----------------------------------------------------------------------------------
+#: The task of a run or policy that names none (the paper's waypoint task, SPEC section 4)
+DEFAULT_TASK = "waypoint"

@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from jaxsat.constants import DEPUTY_MASS, DT, F_C, OBS_POSITION_SCALE
+from jaxsat.constants import DEFAULT_TASK, DEPUTY_MASS, DT, F_C, OBS_POSITION_SCALE
 from jaxsat.validation import check_positive
 
 __all__ = ["ControllerConstants", "LoadedPolicy", "check_policy_constants", "controller_of"]
@@ -53,6 +53,15 @@ class ControllerConstants:
             raw = {k: getattr(source, k) for k in names}
         cls(**raw)  # validated as given: a string or a bool is refused, not converted
         return cls(**{k: float(v) for k, v in raw.items()})
+
+    @classmethod
+    def of_task(cls, params) -> ControllerConstants:
+        """A task's constants from its parameters (fields f_c N, mass kg, dt s); a task whose
+        parameters have no obs_position_scale observes positions in metres (scale 1)."""
+        scale = getattr(params, "obs_position_scale", 1.0)
+        return cls.of(
+            {"f_c": params.f_c, "mass": params.mass, "dt": params.dt, "obs_position_scale": scale}
+        )
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -129,8 +138,11 @@ def _register_pytree() -> None:
         _REGISTERED.append(True)
 
 
-def policy_digest(arrays: dict, network_config: dict, controller: ControllerConstants) -> str:
-    """SHA-256 of a policy's weights (name, dtype, shape, bytes), network and constants."""
+def policy_digest(
+    arrays: dict, network_config: dict, controller: ControllerConstants, task: str = DEFAULT_TASK
+) -> str:
+    """SHA-256 of a policy's weights (name, dtype, shape, bytes), network, constants and task
+    (a waypoint policy's digest hashes no task: the same as before policies recorded one)."""
     import hashlib
     import json
 
@@ -142,6 +154,8 @@ def policy_digest(arrays: dict, network_config: dict, controller: ControllerCons
         h.update(f"{k}:{a.dtype.str}:{a.shape}\0".encode() + a.tobytes())
     h.update(json.dumps(network_config, sort_keys=True, default=repr).encode())
     h.update(repr(controller).encode())
+    if task != DEFAULT_TASK:
+        h.update(f"\0task:{task}".encode())
     return h.hexdigest()
 
 
@@ -166,10 +180,11 @@ def check_policy_constants(
             )
 
 
-def check_policy_arrays(arrays: dict, network: dict, where: str) -> None:
+def check_policy_arrays(arrays: dict, network: dict, where: str, task: str = DEFAULT_TASK) -> None:
     """Raise ValueError unless an exported policy's arrays match its network description
     (policy.json's ``network``): every layer's shape, nothing missing or extra, every weight
-    finite, the normalizer's std > 0. `where` names the policy in the message."""
+    finite, the normalizer's std > 0; a waypoint policy maps 6 observations to 3 actions (another
+    task's sizes are its env's, checked where it runs). `where` names the policy."""
     import numpy as np
 
     def bad(msg):
@@ -185,7 +200,7 @@ def check_policy_arrays(arrays: dict, network: dict, where: str) -> None:
     sizes = [obs, *hidden, 2 * act if isinstance(act, int) else act]
     if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in sizes):
         raise bad(f"policy.json's network sizes must be integers >= 1, got {sizes}")
-    if obs != 6 or act != 3:
+    if task == DEFAULT_TASK and (obs != 6 or act != 3):
         raise bad(
             f"a waypoint policy maps 6 observations to 3 actions, policy.json says {obs} -> {act}"
         )

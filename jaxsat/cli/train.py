@@ -40,8 +40,17 @@ from jaxsat.cli.training_process import (
     interrupt_line,
     on_interrupt,
 )
+from jaxsat.constants import DEFAULT_TASK
 from jaxsat.locks import OutputLock
-from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
+from jaxsat.training.config import (
+    ACTIVATIONS,
+    PRESETS,
+    TASK_RECIPES,
+    PPOConfig,
+    get_preset,
+    task_config_error,
+    task_of,
+)
 from jaxsat.training.rundir import RunError, validate_run_dir
 
 #: What the smoke preset is (said when it starts and after its export).
@@ -62,8 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--preset",
         choices=sorted(PRESETS),
         default=None,
-        help="hyperparameter preset (default: paper, the shipped recipe; a resumed run keeps "
-        "the one it was started with)",
+        help="hyperparameter preset (default: the task's, paper for the waypoint task; a "
+        "resumed run keeps the one it was started with)",
+    )
+    p.add_argument(
+        "--task",
+        choices=tuple(TASK_RECIPES),
+        default=None,
+        help="the task to train, a jaxsat.envs.make name (default waypoint; a resumed run keeps "
+        "its own); it sets the default preset ("
+        + ", ".join(f"{t}: {r.preset}" for t, r in TASK_RECIPES.items())
+        + ")",
     )
     p.add_argument(
         "--timesteps",
@@ -178,6 +196,17 @@ def _check_args(parser: argparse.ArgumentParser, args, devices: int) -> None:
         _fail(parser, "--out and --resume name different directories; give one")
     if args.resume is None and args.num_envs is not None and args.num_envs % devices:
         _fail(parser, f"--num-envs {args.num_envs} is not divisible by the {devices} devices")
+    if args.task not in (None, DEFAULT_TASK):
+        waypoint_only = {
+            "--eta": args.eta,
+            "--success-bonus": args.success_bonus,
+            "--step-cost": args.step_cost,
+            "--fuel-cost": args.fuel_cost,
+            "--speed-cap": args.speed_cap,
+        }
+        for flag, v in waypoint_only.items():
+            if v is not None:
+                _fail(parser, f"{flag} is a waypoint-task parameter; --task {args.task} takes none")
     if args.resume is not None:
         changed = (args.activation, args.obs_norm, args.train_accel_noise)
         if any(v is not None for v in (*changed, args.train_pos_noise, args.train_vel_noise)):
@@ -192,6 +221,7 @@ class _Plan:
     run_dir: Path
     export_dir: Path
     env_overrides: dict
+    task: str
 
 
 def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
@@ -232,6 +262,12 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
                 f"{Path(run_dir) / 'run.json'}); drop --seed",
             )
         args.seed = info["seed"]
+        if args.task is not None and args.task != task_of(info):
+            _fail(
+                parser,
+                f"--task {args.task}: a resumed run keeps its task ({task_of(info)} in "
+                f"{Path(run_dir) / 'run.json'}); drop --task",
+            )
         saved = info["ppo"]
         if saved["num_envs"] % devices:
             _fail(
@@ -241,6 +277,9 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
             )
         if args.timesteps is None:
             cfg = PPOConfig.from_json(saved)
+    task = task_of(info) if info is not None else args.task or DEFAULT_TASK
+    if (msg := task_config_error(task, cfg)) is not None:
+        _fail(parser, msg)
     export_dir = args.export if args.export is not None else Path(run_dir) / "policy"
     own = Path(run_dir) / "policy"  # the run's own export: a resumed run replaces it
     mine = os.path.realpath(export_dir) == os.path.realpath(own)
@@ -256,7 +295,7 @@ def _plan(parser: argparse.ArgumentParser, args, devices: int) -> _Plan:
     env_over = {k: v for k, v in env_over.items() if v is not None}
     if env_over and args.resume is not None:
         _fail(parser, "environment overrides cannot change a resumed run")
-    return _Plan(cfg, Path(run_dir), export_dir, env_over)
+    return _Plan(cfg, Path(run_dir), export_dir, env_over, task)
 
 
 def _final_evaluation(policy, episodes: int, seed: int, env_params) -> dict:
@@ -281,6 +320,25 @@ def _final_evaluation(policy, episodes: int, seed: int, env_params) -> dict:
     return final
 
 
+def _final_task_evaluation(policy, task: str, episodes: int, seed: int, env_params) -> dict:
+    """The final policy on fresh episodes of its task (no filter), printed."""
+    from jaxsat.envs.registry import TASKS
+    from jaxsat.training.task_eval import evaluate_task
+
+    te = time.time()
+    env = TASKS[task].factory(env_params)
+    final = evaluate_task(policy, env, episodes, 10_000 + seed, TASK_RECIPES[task].success)
+    ends = ", ".join(
+        f"{k} {100 * final[f'{k}_rate']:.1f}%" for k in env.metric_names if k != "success"
+    )
+    print(
+        f"final policy on {episodes} fresh {task} episodes: "
+        f"success {100 * final['success_rate']:.2f}% ({ends}), "
+        f"mean length {final['episode_length_mean']:.1f} steps ({time.time() - te:.1f} s)"
+    )
+    return final
+
+
 def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_dir) -> dict:
     """policy.json's description of the run (beside the network and controller blocks)."""
     if argv is None:
@@ -289,6 +347,7 @@ def _export_meta(argv, args, info: dict, res, *, devices: int, final: dict, run_
         command = "python train.py " + shlex.join(argv)
     return {
         "command": command,
+        "task": task_of(info),
         "preset": args.preset,
         "seed": int(info["seed"]),
         "ppo": info["ppo"],
@@ -328,7 +387,7 @@ def _main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.preset is None and args.resume is None:
-        args.preset = "paper"
+        args.preset = TASK_RECIPES[args.task or DEFAULT_TASK].preset
     configure_process()
     devices = device_count()
     plan = _plan(parser, args, devices)
@@ -345,11 +404,11 @@ def _main(argv=None) -> int:
         import jax
 
         jax.config.update("jax_enable_x64", True)
-    from jaxsat.envs import WaypointParams
+    from jaxsat.envs.registry import task_params
     from jaxsat.training.ppo import train_ppo
 
     try:
-        env_params = WaypointParams(**plan.env_overrides)
+        env_params = task_params(plan.task, **plan.env_overrides)
     except ValueError as e:
         _fail(parser, str(e))
     t0 = time.time()
@@ -361,6 +420,7 @@ def _main(argv=None) -> int:
             env_params=env_params,
             resume=args.resume is not None,
             preset=args.preset,
+            task=plan.task,
         )
     except (RunError, ValueError, OSError) as e:  # CheckpointError, LockedError: ValueErrors
         print(f"train.py: error: {' '.join(str(e).split())}", file=sys.stderr)
@@ -378,12 +438,15 @@ def _main(argv=None) -> int:
 
 def _finish(argv, args, plan: _Plan, res, devices: int, t0: float) -> int:
     """After training: the final evaluation, the export and run.json's record of it."""
-    from jaxsat.envs import WaypointParams
+    from jaxsat.envs.registry import task_params
     from jaxsat.identity import policy_ref
+    from jaxsat.policy import ControllerConstants
     from jaxsat.training import checkpoints as ck
 
     info = json.loads((plan.run_dir / "run.json").read_text())
-    trained_env = WaypointParams(**ck.env_params_from_json(info["env"]))
+    task = task_of(info)
+    trained_env = task_params(task, **ck.env_params_from_json(info["env"]))
+    controller = ControllerConstants.of_task(trained_env)
     if res.params is None:
         print("train.py: nothing trained and no checkpoint to export", file=sys.stderr)
         return 1
@@ -395,10 +458,13 @@ def _finish(argv, args, plan: _Plan, res, devices: int, t0: float) -> int:
         final_eps = 64 if args.preset == "smoke" else 2000
     final = {}
     if final_eps > 0:
-        policy = ck.policy_from_params(res.params, res.network_config, trained_env)
-        final = _final_evaluation(policy, final_eps, int(info["seed"]), trained_env)
+        policy = ck.policy_from_params(res.params, res.network_config, controller)
+        if task == DEFAULT_TASK:
+            final = _final_evaluation(policy, final_eps, int(info["seed"]), trained_env)
+        else:
+            final = _final_task_evaluation(policy, task, final_eps, int(info["seed"]), trained_env)
     meta = _export_meta(argv, args, info, res, devices=devices, final=final, run_dir=plan.run_dir)
-    ck.export_policy(plan.export_dir, res.params, res.network_config, meta, controller=trained_env)
+    ck.export_policy(plan.export_dir, res.params, res.network_config, meta, controller=controller)
     # the run's record of what it made: the exported policy's identity (jaxsat.identity)
     info["policy"] = policy_ref(ck.load_policy(plan.export_dir), str(plan.export_dir))
     (plan.run_dir / "run.json").write_text(json.dumps(info, indent=2))

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 
-from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES, RTA_FITS
+from jaxsat.training.config import MAX_RTA_OBSTACLES, RTA_CHOICES, RTA_FITS, ZOO_RTA_CHOICES
 
 __all__ = ["add_safe_args", "safe_overrides", "safe_arg_error"]
 
@@ -19,9 +19,11 @@ def add_safe_args(parser: argparse.ArgumentParser) -> None:
     )
     s.add_argument(
         "--rta",
-        choices=RTA_CHOICES,
+        choices=RTA_CHOICES + ZOO_RTA_CHOICES,
         default=None,
-        help="RTA filter inside the training env (default off), with moving obstacles",
+        help="RTA filter inside the training env (default off): the waypoint task's presets "
+        f"({', '.join(RTA_CHOICES[1:])}, with moving obstacles) or, for the other tasks, a zoo "
+        "filter (jaxsat.rta.zoo)",
     )
     s.add_argument(
         "--rta-penalty",

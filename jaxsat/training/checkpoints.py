@@ -38,6 +38,7 @@ from jaxsat.policy import (
     check_policy_constants,
     controller_of,
 )
+from jaxsat.training.config import task_of
 from jaxsat.training.inference import (
     network_factory,
     policy_arrays,
@@ -224,13 +225,16 @@ def policy_from_checkpoint(path, log=None) -> LoadedPolicy:
     else:
         step_dir, params = _newest_loadable(path, log)
     run_file = step_dir.parent.parent / RUN_FILE
-    controller = None
+    controller, task = None, None
     if run_file.is_file():
         try:
-            controller = controller_of(json.loads(run_file.read_text()))
-        except (OSError, json.JSONDecodeError, TypeError, ValueError):
-            controller = None
+            info = json.loads(run_file.read_text())
+            controller, task = controller_of(info), task_of(info)
+        except (OSError, json.JSONDecodeError, TypeError, ValueError, AttributeError):
+            controller, task = None, None
     meta = {"checkpoint": str(step_dir), "step": int(step_dir.name)}
+    if task is not None:
+        meta["task"] = task
     network = checkpoint_network_config(step_dir)
     return policy_from_arrays(policy_arrays(params), network, controller, meta)
 
@@ -352,7 +356,7 @@ def load_policy(path=None, *, log=None) -> LoadedPolicy:
     except Exception as e:
         raise CheckpointError(f"{path / EXPORT_PARAMS} is missing or corrupt: {e}") from e
     try:
-        check_policy_arrays(arrays, meta.get("network"), str(path))
+        check_policy_arrays(arrays, meta.get("network"), str(path), task_of(meta))
         controller = controller_of(meta)
     except (ValueError, TypeError) as e:
         msg = str(e) if str(path) in str(e) else f"policy {path}: policy.json: {e}"

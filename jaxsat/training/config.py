@@ -9,10 +9,23 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from jaxsat.constants import RTA_SETTINGS
+from jaxsat.constants import DEFAULT_TASK, RTA_SETTINGS
 from jaxsat.validation import check_positive, check_range
 
-__all__ = ["ACTIVATIONS", "RTA_CHOICES", "RTA_FITS", "PPOConfig", "PRESETS", "get_preset"]
+__all__ = [
+    "ACTIVATIONS",
+    "RTA_CHOICES",
+    "RTA_FITS",
+    "ZOO_RTA_CHOICES",
+    "TaskRecipe",
+    "TASK_RECIPES",
+    "task_of",
+    "task_config_error",
+    "WAYPOINT_ONLY",
+    "PPOConfig",
+    "PRESETS",
+    "get_preset",
+]
 
 # Hidden-layer activations offered (keys of brax.training.networks.ACTIVATION; brax is not
 # imported here so that train.py can validate its arguments before jax starts).
@@ -20,6 +33,16 @@ ACTIVATIONS = ("elu", "gelu", "relu", "swish", "tanh")
 # The RTA filter inside the training env: "off" or a preset of jaxsat.rta.RTA_PRESETS (named
 # here so that train.py can validate --rta before jax starts; a test keeps the two in step).
 RTA_CHOICES = RTA_SETTINGS
+# Zoo filters (jaxsat.rta.zoo names) a task's training env can carry between the policy and its
+# plant (jaxsat.training.task_envs: ZooRTA built with the plant's mass and mean motion): those
+# that filter one 3D deputy state (..., 6). Named here for the same reason; a test keeps them
+# zoo names.
+ZOO_RTA_CHOICES = (
+    "docking3d-explicit-switching",
+    "docking3d-implicit-switching",
+    "docking3d-explicit-optimization",
+    "docking3d-implicit-optimization",
+)
 MAX_RTA_OBSTACLES = 4  # jaxsat.envs.safe.MAX_OBSTACLES
 # Whose timing the robust filter in the training env is fitted to: the training plant's (CW:
 # synchronous) or the SIM plant's (jaxsat.plants.registry.SIM_TIMING), where it is evaluated.
@@ -98,8 +121,11 @@ class PPOConfig:
 
         for f in ("train_accel_noise", "train_pos_noise", "train_vel_noise"):
             check_positive(o, f, getattr(self, f), allow_zero=True)
-        if self.rta not in RTA_CHOICES:
-            raise ValueError(f"{o}.rta must be one of {', '.join(RTA_CHOICES)}, got {self.rta!r}")
+        if self.rta not in RTA_CHOICES + ZOO_RTA_CHOICES:
+            raise ValueError(
+                f"{o}.rta must be one of {', '.join(RTA_CHOICES + ZOO_RTA_CHOICES)}, "
+                f"got {self.rta!r}"
+            )
         check_positive(o, "rta_penalty", self.rta_penalty, allow_zero=True)
         k = self.rta_obstacles
         if not (isinstance(k, int) and not isinstance(k, bool) and 0 <= k <= MAX_RTA_OBSTACLES):
@@ -126,7 +152,8 @@ class PPOConfig:
 
     @property
     def needs_x64(self) -> bool:
-        """The training env computes in float64 (the RTA filter, the J2 plant under the lab)."""
+        """The training env computes in float64 (the RTA filter, a zoo filter, the J2 plant
+        under the lab)."""
         return self.rta != "off" or self.randomize
 
     @property
@@ -176,10 +203,45 @@ class PPOConfig:
         return cls(**d)
 
 
+@dataclasses.dataclass(frozen=True)
+class TaskRecipe:
+    """What training takes from a task beside its env (``jaxsat.envs.make(name)``): the preset
+    a run of it uses by default and the env metric that is its success (0 or 1 per episode;
+    brax's evals report its episode sum as ``eval/episode_<success>``)."""
+
+    preset: str
+    success: str = "success"
+
+
+#: Tasks train.py trains (names of jaxsat.envs.registry.TASKS, plain here so that --task is
+#: validated before jax starts; a test keeps them registered tasks).
+TASK_RECIPES: dict[str, TaskRecipe] = {
+    "waypoint": TaskRecipe("paper"),
+    "docking": TaskRecipe("docking"),
+}
+
+
+def task_of(doc: dict) -> str:
+    """The task a run.json or policy.json records (its ``task``; absent: ``DEFAULT_TASK``,
+    exports and runs made before the field was written are waypoint ones)."""
+    task = doc.get("task", DEFAULT_TASK)
+    if not isinstance(task, str):
+        raise TypeError(f"task must be a task name (a string), got {task!r}")
+    return task
+
+
 PRESETS: dict[str, PPOConfig] = {
     # The shipped policy's recipe (docs/training.md): the paper's PPO setup plus 0.5 m/s of
     # velocity-observation noise while training (the lab's fed-back velocity is noisy).
     "paper": PPOConfig(train_vel_noise=0.5),
+    # The shipped docking_ppo's recipe (docs/tasks.md): the peer's discounting, GAE lambda and
+    # entropy cost (safe-autonomy-sims configs/docking/rllib.yml: gamma 0.968559, lambda
+    # 0.928544; RLlib PPO's entropy_coeff default 0).
+    "docking": PPOConfig(
+        discounting=0.968559,
+        gae_lambda=0.928544,
+        entropy_cost=0.0,
+    ),
     # Seconds: for tests and a quick check of the pipeline; learns nothing useful.
     "smoke": PPOConfig(
         num_timesteps=8 * 32 * 10 * 2,
@@ -194,6 +256,43 @@ PRESETS: dict[str, PPOConfig] = {
         value_hidden=(16, 16),
     ),
 }
+
+
+#: PPOConfig fields that only the waypoint pipeline's training env reads.
+WAYPOINT_ONLY = (
+    "train_accel_noise",
+    "train_pos_noise",
+    "train_vel_noise",
+    "rta_penalty",
+    "rta_obstacles",
+    "rta_fit",
+    "randomize",
+)
+
+
+def task_config_error(task: str, config: PPOConfig) -> str | None:
+    """Why ``config`` cannot train task ``task``, or None: the waypoint task takes its own
+    filter presets, every other task off or a zoo filter and none of ``WAYPOINT_ONLY``."""
+    if task == DEFAULT_TASK:
+        if config.rta in RTA_CHOICES:
+            return None
+        return (
+            f"rta = {config.rta!r}: task {task!r} takes {', '.join(RTA_CHOICES)} (the zoo "
+            f"filters {', '.join(ZOO_RTA_CHOICES)} train the other tasks)"
+        )
+    base = PPOConfig()
+    for f in WAYPOINT_ONLY:
+        if getattr(config, f) != getattr(base, f):
+            return (
+                f"PPOConfig.{f} = {getattr(config, f)!r} is a waypoint-pipeline option; "
+                f"task {task!r} takes it at its default {getattr(base, f)!r}"
+            )
+    if config.rta not in ("off", *ZOO_RTA_CHOICES):
+        return (
+            f"rta = {config.rta!r}: task {task!r} takes off or a zoo filter "
+            f"({', '.join(ZOO_RTA_CHOICES)})"
+        )
+    return None
 
 
 def get_preset(name: str, **overrides) -> PPOConfig:

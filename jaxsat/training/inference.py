@@ -12,6 +12,7 @@ import numpy as np
 
 from jaxsat._compat import quiet_brax_import
 from jaxsat.policy import ControllerConstants, LoadedPolicy, policy_digest
+from jaxsat.training.config import task_of
 
 __all__ = [
     "DeterministicApply",
@@ -116,7 +117,7 @@ def policy_from_arrays(arrays: dict[str, np.ndarray], network_config: dict, cont
     )
     apply = DeterministicApply(json.dumps(network_config, sort_keys=True))
     controller = controller or ControllerConstants()
-    digest = policy_digest(arrays, network_config, controller)
+    digest = policy_digest(arrays, network_config, controller, task_of(meta or {}))
     policy = LoadedPolicy(
         apply, controller, network_config, meta or {}, params=(norm, policy_params)
     )

@@ -1,8 +1,12 @@
-"""Brax PPO on WaypointEnv: resumable training with progress, a checkpoint per eval.
+"""Brax PPO on a task (WaypointEnv by default): resumable training with progress, a checkpoint
+per eval.
 
 ``train_ppo`` opens the run directory (``jaxsat.training.rundir``: run.json, metrics.jsonl,
 checkpoints/), builds the training and eval envs and the networks, and runs brax's PPO
-trainer for the remaining evals, logging one progress line per eval. Hyperparameters and
+trainer for the remaining evals, logging one progress line per eval. The waypoint task's
+envs come from ``jaxsat.training.envs``, any other registered task's from
+``jaxsat.training.task_envs``; the success a progress line shows is the task's metric
+(``TASK_RECIPES``). Hyperparameters and
 presets live in ``jaxsat.training.config``; both modules' names are re-exported here.
 
 Importing this module imports neither jax nor brax; ``train_ppo`` does (after the caller has
@@ -20,9 +24,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 from jaxsat._compat import patch_brax_ppo, quiet_brax_import
+from jaxsat.constants import DEFAULT_TASK
 from jaxsat.envs import wrap_for_training
 from jaxsat.training import checkpoints as ck
-from jaxsat.training.config import ACTIVATIONS, PRESETS, PPOConfig, get_preset
+from jaxsat.training.config import (
+    ACTIVATIONS,
+    PRESETS,
+    TASK_RECIPES,
+    PPOConfig,
+    get_preset,
+)
 from jaxsat.training.envs import training_envs
 from jaxsat.training.rundir import (
     METRICS_FILE,
@@ -33,6 +44,7 @@ from jaxsat.training.rundir import (
     open_run,
     validate_run_dir,
 )
+from jaxsat.training.task_envs import task_envs
 from jaxsat.training.warmstart import warm_start_params
 
 __all__ = [
@@ -104,6 +116,7 @@ class _Progress:
 
     def __init__(self, run: Run, total: int, log: Callable[[str], None]):
         self.run, self.total, self.log = run, total, log
+        self.success_key = f"eval/episode_{TASK_RECIPES[run.task].success}"
         self.t0 = time.time()
         self.history: list[dict] = []
         self.last_metrics: dict = {}
@@ -136,7 +149,7 @@ class _Progress:
             "step": gstep,
             "wall_s": round(elapsed, 3),
             "sps": m.get("training/sps", float("nan")),
-            "eval_success": m.get("eval/episode_success", float("nan")),
+            "eval_success": m.get(self.success_key, float("nan")),
             "eval_return": m.get("eval/episode_reward", float("nan")),
             "eval_episode_length": m.get("eval/avg_episode_length", float("nan")),
             **{k: v for k, v in m.items() if k.startswith(("eval/", "training/"))},
@@ -168,11 +181,14 @@ def _checkpoint_fn(run: Run, brax_config, network_config: dict):
     return policy_params_fn
 
 
-def _training_envs(config: PPOConfig, env_params):
-    """(training env, eval env) per the config (``jaxsat.training.envs``): CW or the
-    randomized lab, training noise, the RTA filter with moving obstacles; evals noise-free."""
-
-    return training_envs(config, env_params)
+def _training_envs(run: Run):
+    """(training env, eval env) of the run's task: the waypoint task's per the config
+    (``jaxsat.training.envs``: CW or the randomized lab, training noise, the RTA filter with
+    moving obstacles; evals noise-free), any other's its env with the config's zoo filter
+    (``jaxsat.training.task_envs``)."""
+    if run.task == DEFAULT_TASK:
+        return training_envs(run.config, run.env_params)
+    return task_envs(run.task, run.config, run.env_params)
 
 
 def _network_config(config: PPOConfig, env) -> dict:
@@ -221,10 +237,13 @@ def train_ppo(
     resume: bool = False,
     log: Callable[[str], None] = print,
     preset: str | None = None,
+    task: str = DEFAULT_TASK,
 ) -> TrainResult:
-    """Train (or resume) PPO on WaypointEnv, checkpointing at every eval.
+    """Train (or resume) PPO on a task, checkpointing at every eval.
 
-    config: hyperparameters; env_params: WaypointParams (default: the env's defaults);
+    task: a name of ``TASK_RECIPES`` (a resumed run keeps its own); config: hyperparameters;
+    env_params: the task's parameters (WaypointParams for the waypoint task; default: the
+    task's defaults);
     run_dir: where run.json, metrics.jsonl and checkpoints/ go. With resume=True the
     configuration, seed and env parameters come from run_dir/run.json (config.num_timesteps
     may extend the run) and training restarts from the newest complete checkpoint that loads.
@@ -235,7 +254,14 @@ def train_ppo(
 
     quiet_brax_import()
     run = open_run(
-        config, run_dir, seed=seed, env_params=env_params, resume=resume, log=log, preset=preset
+        config,
+        run_dir,
+        seed=seed,
+        env_params=env_params,
+        resume=resume,
+        log=log,
+        preset=preset,
+        task=task,
     )
     try:
         return _train(run, log)
@@ -251,7 +277,7 @@ def _train(run: Run, log) -> TrainResult:
 
     config, total = run.config, run.config.total_steps
     remaining_evals = max(0, (total - run.start_step) // config.eval_interval)
-    env, eval_env = _training_envs(config, run.env_params)
+    env, eval_env = _training_envs(run)
     network_config = _network_config(config, env)
     if remaining_evals == 0:
         log(f"run already complete at step {run.start_step:,}")
@@ -274,7 +300,7 @@ def _train(run: Run, log) -> TrainResult:
     )
     progress = _Progress(run, total, log)
     log(
-        f"training PPO on WaypointEnv: {total:,} steps, {config.num_envs} envs on "
+        f"training PPO on {type(eval_env).__name__}: {total:,} steps, {config.num_envs} envs on "
         f"{jax.local_device_count()} device(s), eval every {config.eval_interval:,} steps, "
         f"seed {run.seed}, run dir {run.run_dir}"
     )

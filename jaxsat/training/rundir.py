@@ -18,10 +18,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from jaxsat.constants import DEFAULT_TASK
 from jaxsat.identity import check_same_policy, policy_ref
+from jaxsat.policy import ControllerConstants
 from jaxsat.training import checkpoints as ck
 from jaxsat.training.checkpoints import RUN_FILE
-from jaxsat.training.config import PPOConfig
+from jaxsat.training.config import PPOConfig, task_of
 
 __all__ = [
     "RUN_FILE",
@@ -65,9 +67,7 @@ def validate_run_dir(run_dir: Path, resume: bool) -> dict | None:
             PPOConfig.from_json(info["ppo"])
             if not isinstance(info["env"], dict) or not isinstance(info["seed"], int):
                 raise TypeError("env must be a mapping and seed an integer")
-            from jaxsat.envs import WaypointParams
-
-            WaypointParams(**ck.env_params_from_json(info["env"]))
+            _task_params(info)
         except (KeyError, TypeError, ValueError) as e:
             raise RunError(
                 f"--resume {run_dir}: {RUN_FILE} is malformed ({type(e).__name__}: {e})"
@@ -85,6 +85,13 @@ def validate_run_dir(run_dir: Path, resume: bool) -> dict | None:
     return None
 
 
+def _task_params(info: dict):
+    """The task parameters a run.json records (its ``task``, absent: waypoint)."""
+    from jaxsat.envs.registry import task_params
+
+    return task_params(task_of(info), **ck.env_params_from_json(info["env"]))
+
+
 @dataclasses.dataclass
 class Run:
     """A run directory opened for one training segment (what ``open_run`` settled)."""
@@ -92,8 +99,9 @@ class Run:
     run_dir: Path
     config: PPOConfig  # the configuration trained (a resumed run's, maybe re-sized)
     seed: int
-    env_params: Any  # jaxsat.envs.WaypointParams
+    env_params: Any  # the task's parameters (jaxsat.envs.WaypointParams for the waypoint task)
     info: dict  # the run.json written
+    task: str = DEFAULT_TASK  # a name of jaxsat.envs.registry.TASKS
     start_step: int = 0  # global step the segment starts from
     restore: Path | None = None  # checkpoint the segment starts from
     segment: int = 0  # 0 for a new run, k for the k-th resume
@@ -122,12 +130,14 @@ def open_run(
     resume: bool = False,
     log: Callable[[str], None] = print,
     preset: str | None = None,
+    task: str = DEFAULT_TASK,
 ) -> Run:
     """Validate ``run_dir``, settle the segment's configuration and (re)write its run.json.
 
-    A new run records config, seed, env_params (default: WaypointParams()) and the preset's
-    name; a resumed one takes them from run.json (config.num_timesteps may extend the run, at
-    the same interval) and starts from the newest complete checkpoint that loads.
+    A new run records its task, config, seed, env_params (default: the task's defaults) and
+    the preset's name; a resumed one takes them from run.json (config.num_timesteps may
+    extend the run, at the same interval) and starts from the newest complete checkpoint that
+    loads.
     """
     from jaxsat.locks import OutputLock
 
@@ -138,7 +148,7 @@ def open_run(
         if resume:
             run = _resumed_run(config, run_dir, info, log)
         else:
-            run = _new_run(config, run_dir, seed, env_params)
+            run = _new_run(config, run_dir, seed, env_params, task)
             if preset is not None:
                 run.info["preset"] = preset
     except BaseException:
@@ -150,24 +160,27 @@ def open_run(
     return run
 
 
-def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params) -> Run:
+def _new_run(config: PPOConfig, run_dir: Path, seed: int, env_params, task: str) -> Run:
     import jax
 
-    from jaxsat.envs import WaypointParams
+    from jaxsat.envs.registry import task_params
 
-    env_params = env_params if env_params is not None else WaypointParams()
+    env_params = env_params if env_params is not None else task_params(task)
     info = {
         "format": RUN_FORMAT,
+        "task": task,
         "seed": int(seed),
         "ppo": config.to_json(),
         "env": ck.env_params_to_json(env_params),
+        # what the policy's actions and observations mean (policy_from_checkpoint reads it)
+        "controller": ControllerConstants.of_task(env_params).to_json(),
         "devices": jax.local_device_count(),
         "segments": 1,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     if config.init_policy:  # the warm start's identity: a resume from step 0 repeats it
         info["init_policy"] = _init_policy_ref(config.init_policy)
-    return Run(run_dir, config, int(seed), env_params, info)
+    return Run(run_dir, config, int(seed), env_params, info, task=task)
 
 
 def _init_policy_ref(name: str) -> dict:
@@ -175,11 +188,9 @@ def _init_policy_ref(name: str) -> dict:
 
 
 def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
-    from jaxsat.envs import WaypointParams
-
     # Only the total length may change on resume; the eval interval stays the same.
     config = PPOConfig.from_json(info["ppo"]).resized(config.num_timesteps)
-    env_params = WaypointParams(**ck.env_params_from_json(info["env"]))
+    env_params = _task_params(info)
     start_step, restore = 0, None
     latest = _loadable_checkpoint(run_dir / CHECKPOINT_DIR, log)
     if latest is None:
@@ -205,6 +216,7 @@ def _resumed_run(config: PPOConfig, run_dir: Path, info: dict, log) -> Run:
         start_step=start_step,
         restore=restore,
         segment=segment,
+        task=task_of(info),
         prior_wall_s=_prior_wall_time(run_dir / METRICS_FILE, start_step),
     )
 
