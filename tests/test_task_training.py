@@ -90,7 +90,9 @@ def test_recipes_name_registered_tasks_presets_and_zoo_filters():
     assert set(ZOO_RTA_CHOICES) <= set(zoo.names())
     assert not set(ZOO_RTA_CHOICES) & set(RTA_CHOICES)
     for task, recipe in TASK_RECIPES.items():
-        assert recipe.success in make(task).metric_names if task != DEFAULT_TASK else True
+        env = make(task, **recipe.train_env)  # the recipe's training env is a valid one
+        if task != DEFAULT_TASK:
+            assert recipe.success in env.metric_names
     assert task_config_error("docking", PPOConfig(rta="default")) is not None
     assert task_config_error("waypoint", PPOConfig(rta=ZOO_RTA_CHOICES[0])) is not None
     assert task_config_error("docking", PPOConfig(train_vel_noise=0.5)) is not None

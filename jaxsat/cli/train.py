@@ -320,19 +320,20 @@ def _final_evaluation(policy, episodes: int, seed: int, env_params) -> dict:
     return final
 
 
-def _final_task_evaluation(policy, task: str, episodes: int, seed: int, env_params) -> dict:
-    """The final policy on fresh episodes of its task (no filter), printed."""
-    from jaxsat.envs.registry import TASKS
+def _final_task_evaluation(policy, task: str, episodes: int, seed: int) -> dict:
+    """The final policy on fresh episodes of its task under the task's default parameters
+    (whatever reward shaping it trained with; no filter), printed."""
+    from jaxsat.envs.registry import make
     from jaxsat.training.task_eval import evaluate_task
 
     te = time.time()
-    env = TASKS[task].factory(env_params)
+    env = make(task)
     final = evaluate_task(policy, env, episodes, 10_000 + seed, TASK_RECIPES[task].success)
     ends = ", ".join(
         f"{k} {100 * final[f'{k}_rate']:.1f}%" for k in env.metric_names if k != "success"
     )
     print(
-        f"final policy on {episodes} fresh {task} episodes: "
+        f"final policy on {episodes} fresh {task} episodes (the task's defaults, no filter): "
         f"success {100 * final['success_rate']:.2f}% ({ends}), "
         f"mean length {final['episode_length_mean']:.1f} steps ({time.time() - te:.1f} s)"
     )
@@ -408,7 +409,8 @@ def _main(argv=None) -> int:
     from jaxsat.training.ppo import train_ppo
 
     try:
-        env_params = task_params(plan.task, **plan.env_overrides)
+        recipe_env = TASK_RECIPES[plan.task].train_env
+        env_params = task_params(plan.task, **{**recipe_env, **plan.env_overrides})
     except ValueError as e:
         _fail(parser, str(e))
     t0 = time.time()
@@ -462,7 +464,7 @@ def _finish(argv, args, plan: _Plan, res, devices: int, t0: float) -> int:
         if task == DEFAULT_TASK:
             final = _final_evaluation(policy, final_eps, int(info["seed"]), trained_env)
         else:
-            final = _final_task_evaluation(policy, task, final_eps, int(info["seed"]), trained_env)
+            final = _final_task_evaluation(policy, task, final_eps, int(info["seed"]))
     meta = _export_meta(argv, args, info, res, devices=devices, final=final, run_dir=plan.run_dir)
     ck.export_policy(plan.export_dir, res.params, res.network_config, meta, controller=controller)
     # the run's record of what it made: the exported policy's identity (jaxsat.identity)

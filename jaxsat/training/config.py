@@ -206,11 +206,14 @@ class PPOConfig:
 @dataclasses.dataclass(frozen=True)
 class TaskRecipe:
     """What training takes from a task beside its env (``jaxsat.envs.make(name)``): the preset
-    a run of it uses by default and the env metric that is its success (0 or 1 per episode;
-    brax's evals report its episode sum as ``eval/episode_<success>``)."""
+    a run of it uses by default, the env metric that is its success (0 or 1 per episode;
+    brax's evals report its episode sum as ``eval/episode_<success>``) and the training env's
+    parameters over the task's defaults (reward shaping; the final evaluation runs the
+    task's defaults)."""
 
     preset: str
     success: str = "success"
+    train_env: dict = dataclasses.field(default_factory=dict)
 
 
 #: Tasks train.py trains (names of jaxsat.envs.registry.TASKS, plain here so that --task is
