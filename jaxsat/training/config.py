@@ -220,7 +220,9 @@ class TaskRecipe:
 #: validated before jax starts; a test keeps them registered tasks).
 TASK_RECIPES: dict[str, TaskRecipe] = {
     "waypoint": TaskRecipe("paper"),
-    "docking": TaskRecipe("docking"),
+    # the distance pivot x10 in training (docs/tasks.md, "Training docking"): with the default
+    # weight 2 brax PPO learns zero thrust (the delta-v cost outweighs the approach)
+    "docking": TaskRecipe("docking", train_env={"pivot_c": 20.0}),
 }
 
 
@@ -237,9 +239,9 @@ PRESETS: dict[str, PPOConfig] = {
     # The shipped policy's recipe (docs/training.md): the paper's PPO setup plus 0.5 m/s of
     # velocity-observation noise while training (the lab's fed-back velocity is noisy).
     "paper": PPOConfig(train_vel_noise=0.5),
-    # The shipped docking_ppo's recipe (docs/tasks.md): the peer's discounting, GAE lambda and
-    # entropy cost (safe-autonomy-sims configs/docking/rllib.yml: gamma 0.968559, lambda
-    # 0.928544; RLlib PPO's entropy_coeff default 0).
+    # The docking task's recipe (docs/tasks.md): the peer's discounting and GAE lambda
+    # (safe-autonomy-sims configs/docking/rllib.yml: gamma 0.968559, lambda 0.928544) and
+    # RLlib PPO's default entropy coefficient 0 (its rllib.yml sets none).
     "docking": PPOConfig(
         discounting=0.968559,
         gae_lambda=0.928544,
