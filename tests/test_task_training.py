@@ -1,9 +1,9 @@
-"""train.py --task (a registered task's env, its recipe, a zoo filter) and the shipped
-docking_ppo.
+"""train.py --task (a registered task's env, its recipe, a zoo filter) and the task
+evaluation.
 
 One smoke training run of the docking task (subprocess, float32, 2 host devices, no final
 evaluation); the argument checks call train.main in-process (they fail before any compile);
-docking_ppo runs 64 fresh episodes in one compiled program.
+the evaluation is checked against a step-by-step loop on a hand-written feedback law.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ from jaxsat.training.config import (  # noqa: E402
     task_config_error,
 )
 from jaxsat.training.task_envs import with_zoo_rta  # noqa: E402
-from jaxsat.training.task_eval import evaluate_task  # noqa: E402
+from jaxsat.training.task_eval import episode_stats, evaluate_task  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -145,10 +145,31 @@ def test_zoo_filter_in_the_task_loop_applies_the_filters_own_action():
         np.testing.assert_allclose(np.asarray(raw.pipeline_state.held)[0], u_des, atol=1e-6)
 
 
-@pytest.mark.slow
-def test_shipped_docking_ppo_docks_fresh_episodes():
-    pol = ck.load_policy("docking_ppo")
-    assert pol.meta["task"] == "docking"
-    out = evaluate_task(pol, make("docking"), 64, 2024, TASK_RECIPES["docking"].success)
-    assert out["episodes"] == 64
-    assert out["success_rate"] >= 0.95, out
+def _pd(obs):
+    """A speed-scheduled feedback law (docs/tasks.md): toward the chief at
+    min(0.5 v_lim, 0.05 d), thrust 12 (v_des - v) N clipped to 1 N."""
+    r, v, vlim = obs[..., :3], obs[..., 3:6], obs[..., 7:8]
+    d = jnp.linalg.norm(r, axis=-1, keepdims=True)
+    v_des = -r / jnp.maximum(d, 1e-6) * jnp.minimum(0.5 * vlim, 0.05 * d)
+    return jnp.clip(12.0 * (v_des - v), -1.0, 1.0)
+
+
+def test_task_evaluation_counts_match_a_step_by_step_loop():
+    """evaluate_task's per-episode counts against a plain Python loop over env.step."""
+    env = make("docking")
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    got = episode_stats(_pd, env, keys)
+    step = jax.jit(env.step)
+    for i, key in enumerate(keys):
+        state, n, over, success = env.reset(key), 0, 0, 0
+        while n < env.params.max_steps:
+            state = step(state, _pd(state.obs))
+            n += 1
+            over += int(state.info["velocity_constraint"] != 0)
+            success += int(state.metrics["success"] > 0)
+            if state.done > 0:
+                break
+        assert got["length"][i] == n and got["term/velocity_constraint"][i] == over
+        assert got["metric/success"][i] == success == 1  # the feedback law docks
+    summary = evaluate_task(_pd, env, 2, 7)
+    assert summary["success_rate"] == 1.0 and summary["steps"] == int(got["length"].sum())

@@ -7,6 +7,7 @@ Examples:
   python train.py --resume runs/paper-s0-...       # continue an interrupted run
   python train.py --seed 0 --export jaxsat/policies/ll_ppo   # (re)make the shipped policy
   python evaluate.py --policy runs/paper-s0-.../policy     # evaluate what you trained
+  python train.py --task docking --rta docking3d-explicit-optimization   # another task
 
 Training runs in float32 on every host CPU core as a separate XLA device (set in main()
 before jax is imported; importing this module changes nothing). A run directory gets
