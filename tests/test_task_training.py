@@ -3,7 +3,8 @@ evaluation.
 
 One smoke training run of the docking task (subprocess, float32, 2 host devices, no final
 evaluation); the argument checks call train.main in-process (they fail before any compile);
-the evaluation is checked against a step-by-step loop on a hand-written feedback law.
+the evaluation is checked against a step-by-step loop on a hand-written feedback law; the
+shipped docking_ppo docks 64 fresh episodes in one compiled program.
 """
 
 from __future__ import annotations
@@ -173,3 +174,13 @@ def test_task_evaluation_counts_match_a_step_by_step_loop():
         assert got["metric/success"][i] == success == 1  # the feedback law docks
     summary = evaluate_task(_pd, env, 2, 7)
     assert summary["success_rate"] == 1.0 and summary["steps"] == int(got["length"].sum())
+
+
+def test_shipped_docking_ppo_docks_fresh_episodes():
+    """The shipped docking_ppo on 64 fresh episodes (float32, one program): >= 95% dock (the
+    1,000-episode figure is in docs/tasks.md)."""
+    pol = ck.load_policy("docking_ppo")
+    assert pol.meta["task"] == "docking" and pol.controller.mass == 12.0
+    out = evaluate_task(pol, make("docking"), 64, 2024, TASK_RECIPES["docking"].success)
+    assert out["episodes"] == 64
+    assert out["success_rate"] >= 0.95, out
