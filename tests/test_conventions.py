@@ -9,6 +9,7 @@ import pytest
 
 from jaxsat.cli import evaluate, train, train_hl
 from jaxsat.constants import RTA_SETTINGS
+from jaxsat.training.config import ZOO_RTA_CHOICES
 
 
 def _rta_choices(parser: argparse.ArgumentParser, where: str = "") -> dict:
@@ -27,7 +28,10 @@ def test_every_rta_option_is_spelled_off_pure_default_robust():
     for p in (evaluate.build_parser(), train.build_parser(), train_hl.build_parser()):
         found.update(_rta_choices(p))
     assert len(found) >= 5, found  # run, scenario, sweep, inspection, train, train hl
-    assert all(c == RTA_SETTINGS for c in found.values()), found
+    assert all(c[: len(RTA_SETTINGS)] == RTA_SETTINGS for c in found.values()), found
+    # train.py --rta also takes the zoo filters (the non-waypoint tasks), by their zoo names
+    extra = {k: c[len(RTA_SETTINGS) :] for k, c in found.items() if c != RTA_SETTINGS}
+    assert extra == {"train.py": ZOO_RTA_CHOICES}, extra
 
 
 def test_configs_take_the_same_spelling():
