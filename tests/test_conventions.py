@@ -11,6 +11,7 @@ import pytest
 from jaxsat.cli import evaluate, train, train_hl
 from jaxsat.constants import RTA_SETTINGS
 from jaxsat.rta import zoo
+from jaxsat.training.config import ZOO_RTA_CHOICES
 
 
 def _rta_actions(parser: argparse.ArgumentParser, where: str = "") -> dict:
@@ -29,10 +30,13 @@ def test_every_rta_option_is_spelled_off_pure_default_robust():
     for p in (evaluate.build_parser(), train.build_parser(), train_hl.build_parser()):
         found.update(_rta_actions(p))
     assert len(found) >= 5, found  # run, scenario, sweep, inspection, task, train, train hl
-    zoo_taking = []
+    zoo_taking, extra = [], {}
     for where, action in found.items():
-        if action.choices is not None:  # the paper's settings only
-            assert tuple(action.choices) == RTA_SETTINGS, where
+        if action.choices is not None:  # the paper's settings, then (train.py) zoo names
+            choices = tuple(action.choices)
+            assert choices[: len(RTA_SETTINGS)] == RTA_SETTINGS, where
+            if choices != RTA_SETTINGS:
+                extra[where] = choices[len(RTA_SETTINGS) :]
             continue
         for value in (*RTA_SETTINGS, *zoo.names()):  # the settings and every zoo name
             assert action.type(value) == value, where
@@ -40,6 +44,9 @@ def test_every_rta_option_is_spelled_off_pure_default_robust():
             action.type("none")
         zoo_taking.append(where)
     assert {"evaluate.py run", "evaluate.py scenario", "evaluate.py task"} <= set(zoo_taking)
+    # train.py --rta takes the zoo filters a docking plant can train with, by their zoo names
+    assert extra == {"train.py": ZOO_RTA_CHOICES}, extra
+    assert set(ZOO_RTA_CHOICES) <= set(zoo.names())
 
 
 def test_configs_take_the_same_spelling():
