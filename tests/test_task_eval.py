@@ -103,7 +103,7 @@ def test_evaluate_task_cli(docking_policy, tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(checkpoints, "load_policy", lambda p=None, **k: docking_policy)
     out = tmp_path / "d.json"
-    assert evaluate.main(["task", "docking", "--episodes", "1"]) == 2  # no shipped policy
+    assert evaluate.main(["task", "multi-docking", "--episodes", "1"]) == 2  # none shipped
     assert "has no shipped policy" in capsys.readouterr().err
     # the output path is checked before any compute
     out.write_text("{}")

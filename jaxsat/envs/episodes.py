@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import functools
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -56,15 +55,10 @@ __all__ = [
 EPISODE_TASKS = tuple(t for t in ("waypoint", "docking", "multi-docking") if t in TASKS)
 
 
-def _shipped(name: str) -> str | None:
-    p = Path(__file__).resolve().parents[1] / "policies" / name / "policy.json"
-    return name if p.is_file() else None
-
-
 #: The shipped policy a task runs when none is given (None: --policy is required).
 DEFAULT_POLICIES: dict[str, str | None] = {
     "waypoint": "ll_ppo",
-    "docking": _shipped("docking_ppo"),
+    "docking": "docking_ppo",
     "multi-docking": None,
 }
 
