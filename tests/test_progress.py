@@ -146,6 +146,7 @@ def test_training_segments_as_activities(tmp_path):
         prior_wall_s=0.0,
         metrics_path=tmp_path / "metrics.jsonl",
         config=types.SimpleNamespace(eval_interval=100),
+        task="waypoint",
     )
     p = _Progress(run, 300, log=lambda s: None)
     seen = []

@@ -14,7 +14,7 @@ from jaxsat.experiment import _run_batch
 from jaxsat.loop import ClosedLoop, Controller, horizon_steps
 from jaxsat.plants.cw import CWPlant
 from jaxsat.plants.registry import make_plant
-from jaxsat.rta import RTA_PRESETS, RTAFilter, RTAParams
+from jaxsat.rta import RTA_PRESETS, RTAFilter, RTAParams, zoo
 from jaxsat.rta.presets import plant_timing, rta_params
 from jaxsat.rta.robust import braking_rows, held_interval, predict
 from jaxsat.tasks.closing import CLOSING_NAMES, closing_tasks
@@ -156,7 +156,9 @@ def test_cw_envelope_sees_between_ticks():
 def test_sweep_factor_rta_preset_selects_the_program():
     from jaxsat.sweep import FACTORS, SweepDesign, plan
 
-    assert not FACTORS["rta_preset"].batched and FACTORS["rta_preset"].choices == RTA_PRESETS
+    choices = FACTORS["rta_preset"].choices  # the paper's presets, then the zoo's names
+    assert not FACTORS["rta_preset"].batched and choices[: len(RTA_PRESETS)] == RTA_PRESETS
+    assert set(choices[len(RTA_PRESETS) :]) <= set(zoo.names())
     assert FACTORS["latency"].cls.__name__ == "Timing"  # not RTAParams' (from the plant)
     d = SweepDesign.from_dict(
         {"name": "p", "scenario": "exp3", "replicates": 1,

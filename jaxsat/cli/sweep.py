@@ -19,7 +19,7 @@ from jaxsat.sweep.figure import runs_label, summary_figure
 from jaxsat.sweep.inspection import InspectionSweep, inspection_sweep
 from jaxsat.sweep.plan import plan
 from jaxsat.sweep.run import run_sweep
-from jaxsat.training.checkpoints import load_policy
+from jaxsat.training import checkpoints
 
 
 def _default_out(design: SweepDesign) -> Path:
@@ -59,7 +59,6 @@ def make_executor(args):
 
 def main(args) -> int:
     """``evaluate.py sweep``: args.config, args.out, args.policy, args.chunk."""
-    from jaxsat.training.checkpoints import load_policy
     from jaxsat.validation import read_mapping_file
 
     doc = read_mapping_file(args.config, "sweep design")
@@ -81,7 +80,7 @@ def main(args) -> int:
         groups = plan(design, rta_preset=preset)
     except ValueError as e:  # a factor value the run's classes refuse: name the file
         raise ValueError(f"sweep design {args.config}: {e}") from None
-    policy = load_policy(args.policy)
+    policy = checkpoints.load_policy(args.policy)
     executor = make_executor(args)
     banner = (  # printed once the output is open (a refused output is one line)
         f"sweep {design.name}: {design.n_points:,} design points x {design.replicates} "
@@ -185,7 +184,7 @@ def inspection_main(args, doc: dict) -> int:
     out = Path(args.out) if args.out else Path("results") / f"sweep_{safe}.csv"
     if out.suffix not in (".csv", ".parquet"):
         raise ValueError(f"an inspection sweep writes a .csv or .parquet table, got --out {out}")
-    policy = load_policy(args.policy)
+    policy = checkpoints.load_policy(args.policy)
     n = len(design.points())
     banner = (  # logged once the output is open and checked (a refused one is one line)
         f"inspection sweep {design.name}: {n} design points x {design.replicates} "
@@ -230,7 +229,7 @@ def task_main(args, doc: dict) -> int:
     if out.suffix not in (".csv", ".parquet"):
         raise ValueError(f"a task sweep writes a .csv or .parquet table, got --out {out}")
     name = default_policy(design.task, args.policy)
-    policy = load_policy(name)
+    policy = checkpoints.load_policy(name)
     banner = (
         f"task sweep {design.name} ({design.task}): {len(design.points())} design points x "
         f"{design.replicates} episode(s) -> {out}"
