@@ -45,7 +45,12 @@ from jaxsat.inspection.task import SUMMARY_METRICS
 from jaxsat.plants.registry import make_plant
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, _check_int, _parse_levels
 from jaxsat.sweep.factors import INSPECTION_FACTORS
-from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore, _column_types
+from jaxsat.sweep.store import (
+    MANIFEST_FORMAT,
+    OutputError,
+    _column_types,
+    open_store,
+)
 
 __all__ = ["InspectionSweep", "inspection_sweep", "planner_ref"]
 
@@ -230,10 +235,7 @@ def inspection_sweep(
     store, done, parts = None, set(), []
     if out is not None:
         out = Path(out)
-        if out.suffix not in (".csv", ".parquet"):
-            raise ValueError(f"inspection sweep output {out}: expected a .parquet or .csv path")
-        store = (CSVStore if out.suffix == ".csv" else ParquetStore)(out, manifest)
-        store.open()
+        store, done = open_store(out, manifest, len(points) * R, "inspection sweep", log)
     try:
         if store is not None:
             old = json.loads(store.manifest_path.read_text()).get("hl_policy")
@@ -241,17 +243,6 @@ def inspection_sweep(
                 check_same_policy(
                     f"inspection sweep output {out} (its HL planner)", old, manifest["hl_policy"]
                 )
-            done = store.done_ids()
-            if store.repaired:
-                log(f"{out}: {store.repaired:,} duplicate row(s) of runs written twice removed")
-            stray = done - set(range(len(points) * R))
-            if stray:
-                raise ValueError(
-                    f"inspection sweep output {out}: holds run ids outside the design "
-                    f"({len(stray)})"
-                )
-            if done:
-                log(f"resuming {out}: {len(done):,} of {len(points) * R:,} runs already written")
         if banner:
             log(banner)
         types = _column_types(cols)

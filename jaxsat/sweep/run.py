@@ -26,10 +26,9 @@ from jaxsat.sweep.program import ChunkSpec, _chunk_program, _layout, run_keys
 from jaxsat.sweep.progress import Progress
 from jaxsat.sweep.store import (
     MANIFEST_FORMAT,
-    CSVStore,
     OutputError,
-    ParquetStore,
     _columns,
+    open_store,
 )
 
 
@@ -213,23 +212,8 @@ def run_sweep(
     done: set[int] = set()
     if out is not None:
         out = Path(out)
-        if out.suffix == ".csv":
-            store = CSVStore(out, manifest)
-        elif out.suffix == ".parquet":
-            store = ParquetStore(out, manifest)
-        else:
-            raise ValueError(f"sweep output {out}: expected a .parquet or .csv path")
-        store.open()
+        store, done = open_store(out, manifest, design.n_runs, "sweep", log)
         manifest = store.manifest  # a resumed table keeps its chunk size
-        done = store.done_ids()
-        if store.repaired:
-            log(f"{out}: {store.repaired:,} duplicate row(s) of runs written twice removed")
-        valid = set(range(design.n_runs))
-        stray = done - valid
-        if stray:
-            raise ValueError(f"sweep output {out}: holds run ids outside the design ({len(stray)})")
-        if done:
-            log(f"resuming {out}: {len(done):,} of {design.n_runs:,} runs already written")
     if banner:
         log(banner)
     bar = Progress(design.n_runs, len(done), design.name, enabled=progress)

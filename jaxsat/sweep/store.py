@@ -253,6 +253,32 @@ class CSVStore(_Store):
         return read_results(self.path, self.manifest["columns"])
 
 
+def open_store(out: str | Path, manifest: dict, n_runs: int, what: str, log):
+    """The results table at out (.parquet or .csv) opened for a design of n_runs runs ->
+    (store, run ids already written): duplicate rows of a run written twice are removed (and
+    logged), run ids outside the design refused; what names the sweep in messages."""
+    out = Path(out)
+    if out.suffix not in (".csv", ".parquet"):
+        raise ValueError(f"{what} output {out}: expected a .parquet or .csv path")
+    store = (CSVStore if out.suffix == ".csv" else ParquetStore)(out, manifest)
+    store.open()
+    try:
+        done = store.done_ids()
+        if store.repaired:
+            log(f"{out}: {store.repaired:,} duplicate row(s) of runs written twice removed")
+        stray = done - set(range(n_runs))
+        if stray:
+            raise ValueError(
+                f"{what} output {out}: holds run ids outside the design ({len(stray)})"
+            )
+    except BaseException:
+        store.close()  # its lock released
+        raise
+    if done:
+        log(f"resuming {out}: {len(done):,} of {n_runs:,} runs already written")
+    return store, done
+
+
 def read_results(path: str | Path, columns: list[str] | None = None):
     """A sweep table (Parquet directory or CSV file) as a pyarrow.Table sorted by run_id.
 

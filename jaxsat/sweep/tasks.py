@@ -48,7 +48,7 @@ from jaxsat.identity import policy_ref
 from jaxsat.rta.zoo.registry import names
 from jaxsat.sweep.design import MAX_DESIGN_POINTS, _check_int, _parse_levels
 from jaxsat.sweep.factors import Factor, _kind
-from jaxsat.sweep.store import MANIFEST_FORMAT, CSVStore, OutputError, ParquetStore
+from jaxsat.sweep.store import MANIFEST_FORMAT, OutputError, open_store
 
 __all__ = ["TaskSweep", "task_factors", "task_sweep", "task_metric_columns"]
 
@@ -210,15 +210,8 @@ def task_sweep(design: TaskSweep, policy, out=None, *, policy_name=None, log=Non
     store, done, parts = None, set(), []
     if out is not None:
         out = Path(out)
-        if out.suffix not in (".csv", ".parquet"):
-            raise ValueError(f"task sweep output {out}: expected a .parquet or .csv path")
-        store = (CSVStore if out.suffix == ".csv" else ParquetStore)(out, manifest)
-        store.open()
+        store, done = open_store(out, manifest, len(points) * R, "task sweep", log)
     try:
-        if store is not None:
-            done = store.done_ids()
-            if done:
-                log(f"resuming {out}: {len(done):,} of {len(points) * R:,} runs already written")
         if banner:
             log(banner)
         t0 = time.perf_counter()
